@@ -1,0 +1,1 @@
+"""The typer app: one thin command per stage, rich rendering, ``--json``."""

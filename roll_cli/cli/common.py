@@ -1,0 +1,46 @@
+"""Shared CLI helpers: error handling (exit 2), JSON output, the store option."""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import sys
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import typer
+
+from roll_cli.core.errors import USER_ERROR_EXIT, RollError
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+DEFAULT_STORE = "data/roll.db"
+
+
+def store_url(store: str | None) -> str:
+    """The store to use: ``--store``, else ``$ROLL_STORE``, else ``data/roll.db``."""
+    return store or os.environ.get("ROLL_STORE") or DEFAULT_STORE
+
+
+def user_errors(fn: F) -> F:
+    """Turn :class:`RollError` into a clear one-line message on stderr and exit code 2."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except RollError as exc:
+            from rich.console import Console
+
+            Console(stderr=True, highlight=False, soft_wrap=True).print(f"[bold red]error:[/] {exc}", markup=True)
+            raise typer.Exit(USER_ERROR_EXIT) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+def print_json(data: Any) -> None:
+    """Print a result as JSON on stdout."""
+    from roll_cli.core.values import to_plain
+
+    sys.stdout.write(json.dumps(to_plain(data), indent=2, sort_keys=False) + "\n")

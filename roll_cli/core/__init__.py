@@ -1,0 +1,1 @@
+"""Frozen records, enums and the error hierarchy shared by every layer."""

@@ -1,0 +1,1 @@
+"""The plan language: AST, parser, instrumented interpreter, listener protocol."""
