@@ -1,12 +1,18 @@
-"""The ``roll`` command. Imports stay light here: stages (and with them pybullet,
-scikit-learn and SQLAlchemy) are imported inside the commands, so ``roll --help`` is fast."""
+"""The ``roll`` command.
+
+Imports stay light here: the stages (and with them pybullet, scikit-learn and
+SQLAlchemy) are imported inside the commands, so ``roll --help`` starts fast.
+"""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
 
-from roll_cli.cli.common import user_errors
-from roll_cli.core.errors import NotBuiltError
+from roll_cli.cli.common import print_json, store_url, user_errors
+from roll_cli.core.errors import NotBuiltError, SpecError
 
 app = typer.Typer(
     name="roll",
@@ -15,18 +21,251 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode="rich",
 )
+spec_app = typer.Typer(help="Validate and show specs and plans.", no_args_is_help=True)
+world_app = typer.Typer(help="Look at worlds.", no_args_is_help=True)
+experiment_app = typer.Typer(help="Reproduce the paper's experiments.", no_args_is_help=True)
+app.add_typer(spec_app, name="spec")
+app.add_typer(world_app, name="world")
+app.add_typer(experiment_app, name="experiment")
 
 
-def _not_built(what: str, issue: str) -> None:
-    raise NotBuiltError(f"'{what}' is not built yet ({issue}).")
+def _mount_store() -> None:
+    from roll_cli.cli.store_cmd import store_app
+
+    app.add_typer(store_app, name="store", help="Inspect, export, prune and migrate the experience store.")
+
+
+try:
+    _mount_store()
+except ImportError:  # pragma: no cover - only while the store CLI is missing
+    pass
+
+StoreOpt = Annotated[str | None, typer.Option("--store", help="SQLAlchemy URL or SQLite path [env ROLL_STORE; default data/roll.db]")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as JSON.")]
+WorldOpt = Annotated[str | None, typer.Option("--world", help="World layout file (default data/worlds/kitchen.yaml), or 'toy'.")]
+SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the (first) run.")]
+PlanNameOpt = Annotated[str | None, typer.Option("--plan-name", help="Plan to run (default: the file's first plan).")]
+ArgsOpt = Annotated[str | None, typer.Option("--args", help="Plan arguments as a YAML mapping, e.g. '{n: 30}'.")]
+LearnedOpt = Annotated[list[Path] | None, typer.Option("--learned", help="Learning specs whose learned functions the plans may call.")]
 
 
 @app.command()
 @user_errors
-def evaluate() -> None:
-    """Compare learned models and programmed functions against what a plan run did."""
-    _not_built("roll evaluate", "see the Figure 7 issue")
+def run(
+    plan: Annotated[Path, typer.Argument(help="Plan file, e.g. plans/set_table.yaml.")],
+    plan_name: PlanNameOpt = None,
+    args: ArgsOpt = None,
+    world: WorldOpt = None,
+    seed: SeedOpt = 0,
+    store: StoreOpt = None,
+    gui: Annotated[bool, typer.Option("--gui", help="Open pybullet's GUI (needs a display).")] = False,
+    record_all: Annotated[bool, typer.Option("--record-all", help="Log every fluent at every tick (the XAVIER approach, for comparison).")] = False,
+    learned: LearnedOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """Run a plan in the world and record the run and its task tree in the store."""
+    from roll_cli.cli.render import console, task_tree
+    from roll_cli.stages import run as stage
+    from roll_cli.stages.session import parse_args_yaml
+
+    result = stage.run(plan, store_url(store), plan_name=plan_name, seed=seed, world_file=world,
+                       args=parse_args_yaml(args), gui=gui, learned_specs=learned or (), record_all=record_all)
+    if json_out:
+        print_json(result.to_json())
+    else:
+        console.print(task_tree(result.summary))
+        console.print(f"stored as run [bold]{result.run_id}[/] in {store_url(store)}")
+    if str(result.summary.status) != "succeeded":
+        raise typer.Exit(1)
+
+
+@app.command()
+@user_errors
+def collect(
+    spec: Annotated[list[Path], typer.Option("--spec", help="Experience spec file (repeatable).")],
+    plan: Annotated[Path, typer.Option("--plan", help="Plan file to run.")],
+    plan_name: PlanNameOpt = None,
+    runs: Annotated[int, typer.Option("--runs", min=1, help="How many runs.")] = 1,
+    seed: SeedOpt = 0,
+    world: WorldOpt = None,
+    args: ArgsOpt = None,
+    store: StoreOpt = None,
+    learned: LearnedOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """Run a plan N times with experience automata attached; store their experiences."""
+    from roll_cli.cli.render import collect_table, console, progress_bar
+    from roll_cli.stages import run as stage
+    from roll_cli.stages.session import parse_args_yaml
+
+    with progress_bar("collecting", runs, enabled=not json_out) as advance:
+        result = stage.collect(spec, plan, store_url(store), plan_name=plan_name, runs=runs, seed=seed,
+                               world_file=world, args=parse_args_yaml(args), learned_specs=learned or (),
+                               on_run=lambda r: advance(1, f"run {r.run_id}: {r.summary.status}"))
+    if json_out:
+        print_json(result.to_json())
+        return
+    console.print(collect_table(result.counts()))
+    ok = sum(1 for r in result.runs if str(r.summary.status) == "succeeded")
+    console.print(f"{len(result.runs)} run(s), {ok} succeeded; stored in {store_url(store)}")
+
+
+@app.command()
+@user_errors
+def abstract(
+    spec: Annotated[Path, typer.Option("--spec", help="Abstraction spec file.")],
+    store: StoreOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """Turn raw experiences into abstract ones (incrementally) and store them."""
+    from roll_cli.cli.render import console, kv_table
+    from roll_cli.stages.abstract import abstract as stage
+
+    result = stage(spec, store_url(store))
+    if json_out:
+        print_json(result.to_json())
+    else:
+        console.print(kv_table(f"abstraction {result.to_json().get('name', '')}", list(result.to_json().items())))
+
+
+@app.command()
+@user_errors
+def learn(
+    spec: Annotated[Path, typer.Option("--spec", help="Learning problem spec file.")],
+    store: StoreOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """Train a learning problem's model on its experience and store it (skops)."""
+    from roll_cli.cli.render import console, kv_table
+    from roll_cli.stages.learn import learn as stage
+
+    result = stage(spec, store_url(store))
+    if json_out:
+        print_json(result.to_json())
+    else:
+        console.print(kv_table(f"learned {result.to_json().get('name', '')}", list(result.to_json().items())))
+
+
+@app.command()
+@user_errors
+def evaluate(
+    model: Annotated[list[str], typer.Option("--model", help="Learning spec file or learned model name (repeatable).")],
+    plan: Annotated[Path, typer.Option("--plan", help="Plan file to run.")],
+    plan_name: PlanNameOpt = None,
+    baseline: Annotated[list[str] | None, typer.Option("--baseline", help="Programmed function to compare (repeatable).")] = None,
+    runs: Annotated[int, typer.Option("--runs", min=1)] = 1,
+    seed: SeedOpt = 0,
+    world: WorldOpt = None,
+    store: StoreOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """Run a plan and compare learned models and programmed functions with what happened."""
+    from roll_cli.cli.render import console, rows_table
+    from roll_cli.stages.evaluate import evaluate as stage
+
+    result = stage(model, plan, store_url(store), plan_name=plan_name, baselines=baseline or (), runs=runs,
+                   seed=seed, world_file=world)
+    if json_out:
+        print_json(result.to_json())
+    else:
+        console.print(rows_table("prediction error", ["predictor", "n", "MAE (s)", "RMSE (s)"],
+                                 [(p.name, p.n, p.mae, p.rmse) for p in result.predictors]))
+
+
+@experiment_app.command("figure7")
+@user_errors
+def figure7(
+    seeds: Annotated[str, typer.Option("--seeds", help="Comma-separated seeds.")] = "1",
+    iterations: Annotated[int, typer.Option("--iterations", min=1)] = 30,
+    switch_at: Annotated[int, typer.Option("--switch-at", min=0, help="Iterations with set-the-table before cook-pasta.")] = 15,
+    out: Annotated[Path, typer.Option("--out")] = Path("data/results/figure7"),
+    jobs: Annotated[int, typer.Option("--jobs", min=1)] = 2,
+    artificial: Annotated[int, typer.Option("--artificial", min=1, help="Random navigation tasks per iteration.")] = 30,
+    json_out: JsonOpt = False,
+) -> None:
+    """Reproduce Figure 7: natural against artificial experience against the programmed function."""
+    from roll_cli.cli.render import console
+    from roll_cli.stages.experiment import figure7 as stage
+
+    try:
+        seed_list = [int(s) for s in seeds.split(",") if s.strip()]
+    except ValueError:
+        raise SpecError(f"--seeds must be comma-separated integers, got {seeds!r}") from None
+    result = stage(seed_list, iterations=iterations, switch_at=switch_at, out=out, jobs=jobs,
+                   artificial=artificial, progress=not json_out)
+    if json_out:
+        print_json(result.to_json())
+    else:
+        console.print(result.table())
+        console.print(f"wrote {out}/figure7.csv, figure7.png, report.md")
+
+
+@spec_app.command("validate")
+@user_errors
+def spec_validate(
+    files: Annotated[list[Path], typer.Argument(help="Spec, plan or world files.")],
+    json_out: JsonOpt = False,
+) -> None:
+    """Check spec, plan and world files against their JSON Schemas (exit 2 if one is invalid)."""
+    from roll_cli.cli.render import console
+    from roll_cli.stages.specs import validate_file
+
+    results = [validate_file(f) for f in files]
+    if json_out:
+        print_json([{"file": str(f), "kind": k} for f, k in zip(files, results, strict=True)])
+    else:
+        for f, k in zip(files, results, strict=True):
+            console.print(f"[green]ok[/] {f} ({k})")
+
+
+@spec_app.command("show")
+@user_errors
+def spec_show(
+    file: Annotated[Path, typer.Argument(help="Experience spec file.")],
+    fmt: Annotated[str, typer.Option("--format", help="tree or mermaid")] = "tree",
+) -> None:
+    """Print an experience spec's automaton tree (or a Mermaid diagram)."""
+    from roll_cli.cli.render import console
+    from roll_cli.stages.specs import show_spec
+
+    if fmt not in ("tree", "mermaid"):
+        raise SpecError(f"--format must be tree or mermaid, got {fmt!r}")
+    out = show_spec(file, fmt)
+    if isinstance(out, str):
+        typer.echo(out)
+    else:
+        console.print(out)
+
+
+@world_app.command("show")
+@user_errors
+def world_show(
+    out: Annotated[Path, typer.Option("--out", help="PNG file to write.")],
+    world: WorldOpt = None,
+    run_id: Annotated[int | None, typer.Option("--run", help="Draw the robot's driven path of this stored run.")] = None,
+    store: StoreOpt = None,
+) -> None:
+    """Draw a top-down map of a world (furniture, places, objects, a run's path) as PNG."""
+    from roll_cli.stages.specs import world_map
+
+    path = world_map(world, out, run_id=run_id, store_url=store_url(store) if run_id is not None else None)
+    typer.echo(f"wrote {path}")
+
+
+@app.command()
+@user_errors
+def model() -> None:
+    """Learn a probabilistic hierarchical hybrid automaton (PHHA) from experiences. [not built yet]"""
+    raise NotBuiltError("'roll model' is not built yet (see the PHHA issue).")
+
+
+@app.command()
+@user_errors
+def agenda() -> None:
+    """List learning problems found in stored runs (the learning agenda). [not built yet]"""
+    raise NotBuiltError("'roll agenda' is not built yet (see the PHHA and agenda issue).")
 
 
 def main() -> None:

@@ -1,0 +1,180 @@
+"""The run and collect stages: execute plans in the world, with automata attached, and
+record runs, task trees and experiences in the store."""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from roll_cli.core.enums import TaskKind
+from roll_cli.core.records import Experience, RunSummary
+from roll_cli.plan.listener import PlanListener
+from roll_cli.stages.session import Session, open_session
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """One executed and stored run."""
+
+    run_id: int
+    summary: RunSummary
+    experiences: tuple[Experience, ...] = ()
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``--json`` summary of ``roll run``."""
+        prims = Counter(t.name for t in self.summary.tasks if t.kind is TaskKind.PRIMITIVE)
+        return {
+            "run_id": self.run_id,
+            "plan": self.summary.info.plan,
+            "status": str(self.summary.status),
+            "sim_time": round(self.summary.sim_time, 6),
+            "task_count": len(self.summary.tasks),
+            "tasks_per_primitive": dict(sorted(prims.items())),
+            "failure_class": self.summary.failure_class,
+            "experiences": len(self.experiences),
+        }
+
+
+@dataclass
+class CollectResult:
+    """The outcome of ``roll collect``: the runs and the experiences per automaton."""
+
+    runs: list[RunResult] = field(default_factory=list)
+    spec_hashes: dict[str, str] = field(default_factory=dict)
+
+    def counts(self) -> dict[str, dict[str, int]]:
+        """Per automaton: activations, data values and failed activations."""
+        out: dict[str, dict[str, int]] = {}
+        for r in self.runs:
+            for e in r.experiences:
+                c = out.setdefault(e.automaton, {"activations": 0, "data": 0, "failures": 0})
+                c["activations"] += 1
+                c["data"] += len(e.data)
+                c["failures"] += 1 if str(e.outcome) == "failed" else 0
+        return dict(sorted(out.items()))
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``--json`` summary of ``roll collect``."""
+        return {
+            "runs": [r.to_json() for r in self.runs],
+            "experiences": {k: v["activations"] for k, v in self.counts().items()},
+        }
+
+
+def execute(session: Session, store: Any, plan_name: str | None, args: dict[str, Any], seeds: Sequence[int], *,
+            listeners: Sequence[PlanListener] = (), automata: Any = None, spec_ids: dict[str, int] | None = None,
+            on_run: Callable[[RunResult], None] | None = None) -> list[RunResult]:
+    """Run a plan once per seed, recording each run (and its experiences) in the store.
+
+    Each run is committed on its own: ``begin_run`` commits a RUNNING row first, and
+    ``finish_run`` writes the task tree, the experiences and the final status in one
+    transaction, so a kill leaves earlier runs intact and the cut run incomplete.
+    """
+    from roll_cli.plan import Interpreter
+
+    plan = plan_name or session.library.default_plan
+    session.library.get(plan)  # unknown plan: SpecError naming the known ones
+    all_listeners = list(listeners)
+    if automata is not None:
+        all_listeners.append(automata)
+    interp = Interpreter(session.library, session.world, listeners=all_listeners, functions=session.functions)
+    results: list[RunResult] = []
+    for seed in seeds:
+        if automata is not None:
+            automata.reset()
+        from roll_cli.core.records import RunInfo
+
+        info = RunInfo(plan=plan, plan_file=session.plan_file, world=session.world.name, seed=seed, args=args)
+        run_id = store.begin_run(info, datetime.now(UTC))
+        summary = interp.run(plan, args, seed=seed)
+        experiences = tuple(automata.experiences()) if automata is not None else ()
+        store.finish_run(run_id, summary, experiences, spec_ids or {}, datetime.now(UTC))
+        result = RunResult(run_id=run_id, summary=summary, experiences=experiences)
+        results.append(result)
+        if on_run is not None:
+            on_run(result)
+    return results
+
+
+def load_specs(spec_files: Sequence[str | Path], session: Session) -> list[Any]:
+    """Load experience specs, checking names against the plans and the world."""
+    from roll_cli.automata import load_experience_spec
+
+    return [
+        load_experience_spec(f, plans=session.library, primitives=session.world.primitives(),
+                             fluent_names=session.world.fluent_names(), functions=session.functions)
+        for f in spec_files
+    ]
+
+
+def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: str, *, plan_name: str | None = None,
+            runs: int = 1, seed: int = 0, world_file: str | None = None, args: dict[str, Any] | None = None,
+            listeners: Sequence[PlanListener] = (), on_run: Callable[[RunResult], None] | None = None,
+            learned_specs: Sequence[str | Path] = ()) -> CollectResult:
+    """``roll collect``: run a plan ``runs`` times with all automata of the specs attached.
+
+    Everything that can be wrong with the input (specs, plan, world, store) is checked
+    before the first run, so bad input never half-writes to the store.
+    """
+    from roll_cli.automata import AutomataListener
+    from roll_cli.store import open_store
+
+    store = open_store(store_url, create=True)
+    try:
+        learned = learned_functions_for(store, learned_specs)
+        session = open_session(plan_file, world_file=world_file, learned=learned)
+        try:
+            specs = load_specs(spec_files, session) if spec_files else []
+            if plan_name:
+                session.library.get(plan_name)
+            spec_ids = {s.content_hash: store.register_spec("experience", s.name, s.content_hash, s.text) for s in specs}
+            automata = AutomataListener(specs, functions=session.functions) if specs else None
+            results = execute(session, store, plan_name, dict(args or {}), [seed + i for i in range(runs)],
+                              listeners=listeners, automata=automata, spec_ids=spec_ids, on_run=on_run)
+            return CollectResult(runs=results, spec_hashes={s.name: s.content_hash for s in specs})
+        finally:
+            session.close()
+    finally:
+        store.close()
+
+
+def run(plan_file: str | Path, store_url: str, *, plan_name: str | None = None, seed: int = 0,
+        world_file: str | None = None, args: dict[str, Any] | None = None, gui: bool = False,
+        listeners: Sequence[PlanListener] = (), learned_specs: Sequence[str | Path] = (),
+        record_all: bool = False) -> RunResult:
+    """``roll run``: run a plan once and record the run and its task tree.
+
+    With ``record_all`` every fluent is also logged at every tick (see
+    :mod:`roll_cli.stages.record_all`).
+    """
+    from roll_cli.store import open_store
+
+    store = open_store(store_url, create=True)
+    try:
+        learned = learned_functions_for(store, learned_specs)
+        session = open_session(plan_file, world_file=world_file, gui=gui, learned=learned)
+        try:
+            recorder, spec_ids = None, {}
+            if record_all:
+                from roll_cli.stages import record_all as ra
+
+                recorder, spec_ids = ra.RecordAllListener(), ra.register(store)
+            return execute(session, store, plan_name, dict(args or {}), [seed], listeners=listeners,
+                           automata=recorder, spec_ids=spec_ids)[0]
+        finally:
+            session.close()
+    finally:
+        store.close()
+
+
+def learned_functions_for(store: Any, learned_specs: Sequence[str | Path]) -> dict[str, Any]:
+    """The learned functions of the given learning specs, reading models from ``store``."""
+    if not learned_specs:
+        return {}
+    from roll_cli.stages.learn import learned_functions_on_store
+
+    return learned_functions_on_store(store, learned_specs)

@@ -1,0 +1,91 @@
+"""Wiring shared by the stages: the world, the plan library and the functions plans call.
+
+Everything is built per command and passed explicitly: there is no current world, run
+or store anywhere.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from roll_cli.core.errors import SpecError
+from roll_cli.expr.compiler import Function
+
+
+@dataclass
+class Session:
+    """A world with its plan library, the functions plans may call, and extra listeners.
+
+    Attributes:
+        world: The world (the pybullet kitchen unless a toy world was asked for).
+        library: The loaded plan library.
+        functions: World functions plus learned functions, by name.
+        plan_file: The plan file the library was loaded from.
+    """
+
+    world: Any
+    library: Any
+    functions: dict[str, Function]
+    plan_file: str
+    learned: dict[str, Function] = field(default_factory=dict)
+
+    def close(self) -> None:
+        """Release the simulation."""
+        self.world.close()
+
+
+def open_world(world_file: str | None, *, gui: bool = False) -> Any:
+    """Load a world: a kitchen layout file, or ``toy`` for the kinematic test world."""
+    if world_file == "toy":
+        from roll_cli.world.toy import ToyWorld
+
+        return ToyWorld()
+    from roll_cli.world.kitchen import load_world
+
+    return load_world(world_file, gui=gui)
+
+
+def open_session(plan_file: str | Path, *, world_file: str | None = None, gui: bool = False,
+                 learned: Mapping[str, Function] | None = None) -> Session:
+    """Load the world and the plans, checking every plan against the world's primitives.
+
+    Args:
+        plan_file: The plan file (its imports are loaded too).
+        world_file: A world layout file, ``toy``, or ``None`` for the default kitchen.
+        gui: Open pybullet's GUI.
+        learned: Learned functions (by name) the plans may call.
+    """
+    from roll_cli.plan import load_library
+
+    if not Path(plan_file).exists():
+        raise SpecError("no such plan file", file=str(plan_file))
+    world = open_world(world_file, gui=gui)
+    try:
+        functions: dict[str, Function] = dict(world.functions())
+        functions.update(learned or {})
+        library = load_library(plan_file, primitives=world.primitives(), functions=tuple(functions))
+    except BaseException:
+        world.close()
+        raise
+    return Session(world=world, library=library, functions=functions, plan_file=str(plan_file),
+                   learned=dict(learned or {}))
+
+
+def parse_args_yaml(text: str | None) -> dict[str, Any]:
+    """Parse ``--args`` (a YAML mapping, e.g. ``'{n: 30}'``) safely."""
+    if not text:
+        return {}
+    from roll_cli.spec.loader import load_yaml_text
+
+    doc = load_yaml_text(text, file="--args")
+    if not isinstance(doc, dict):
+        raise SpecError("--args must be a YAML mapping, e.g. '{n: 30}'", file="--args")
+    return dict(doc)
+
+
+def listener_names(listeners: Sequence[Any]) -> list[str]:
+    """Class names of listeners, for messages."""
+    return [type(x).__name__ for x in listeners]

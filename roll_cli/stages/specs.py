@@ -1,0 +1,83 @@
+"""``roll spec validate``, ``roll spec show`` and ``roll world show``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from roll_cli.core.errors import SpecError
+from roll_cli.spec import detect_kind, load_yaml, validate
+
+
+def validate_file(path: str | Path) -> str:
+    """Validate one file against its kind's JSON Schema, then load it fully (names,
+    expressions, references), and return its kind.
+
+    Plans are checked against the default kitchen's primitives and functions; experience
+    specs against the fluents of the default kitchen (plan locals cannot be checked
+    without a plan and are checked by ``roll collect``).
+
+    Raises:
+        SpecError: naming the file, the line and what is wrong.
+    """
+    file = str(path)
+    doc = load_yaml(path)
+    kind = detect_kind(doc, file)
+    validate(doc, kind, file)
+    if kind == "plan":
+        from roll_cli.plan import load_library
+        from roll_cli.world.kitchen import kitchen_interface
+
+        prims, fns, _fluents = kitchen_interface()
+        load_library(path, primitives=prims, functions=tuple(fns))
+    elif kind == "experience":
+        from roll_cli.automata import load_experience_spec
+        from roll_cli.world.kitchen import kitchen_interface
+
+        prims, fns, fluents = kitchen_interface()
+        load_experience_spec(path, primitives=prims, fluent_names=fluents, functions=fns)
+    elif kind == "world":
+        from roll_cli.world.kitchen import load_layout
+
+        load_layout(path)
+    elif kind == "abstraction":
+        from roll_cli.abstraction import load_abstraction_spec
+
+        load_abstraction_spec(path)
+    elif kind == "learning":
+        from roll_cli.learning import load_learning_spec
+
+        load_learning_spec(path)
+    return kind
+
+
+def show_spec(path: str | Path, fmt: str = "tree") -> Any:
+    """An experience spec's automaton tree as a rich Tree, or Mermaid text."""
+    from roll_cli.automata import load_experience_spec, render_tree, to_mermaid
+
+    doc = load_yaml(path)
+    kind = detect_kind(doc, str(path))
+    if kind != "experience":
+        raise SpecError(f"'roll spec show' shows experience specs; this is a {kind} spec", file=str(path))
+    spec = load_experience_spec(path)
+    return to_mermaid(spec) if fmt == "mermaid" else render_tree(spec)
+
+
+def world_map(world_file: str | None, out: str | Path, *, run_id: int | None = None,
+              store_url: str | None = None) -> Path:
+    """Draw a world's top-down map, with the robot's driven path of a stored run."""
+    from roll_cli.world.kitchen.render import render_map
+
+    from roll_cli.world.kitchen import load_layout
+
+    layout = load_layout(world_file)
+    path_xy = None
+    if run_id is not None and store_url is not None:
+        from roll_cli.store import open_store
+
+        store = open_store(store_url, create=False)
+        try:
+            path_xy = store.robot_path(run_id)
+        finally:
+            store.close()
+    return render_map(layout, Path(out), path_xy=path_xy)
