@@ -95,4 +95,7 @@ class FailureClass(StrEnum):
     NO_MODEL = "no-model"
     EXPRESSION_ERROR = "expression-error"
     TIMEOUT = "timeout"
+    TASK_LIMIT = "task-limit"
+    RECURSION_LIMIT = "recursion-limit"
+    INTERNAL_ERROR = "internal-error"
     USER = "user-failure"

@@ -53,7 +53,7 @@ class TaskInfo:
     kind: TaskKind
     name: str
     label: str | None = None
-    args: Mapping[str, Any] = EMPTY
+    args: Mapping[str, Any] = field(default_factory=lambda: EMPTY)
     depth: int = 0
     plan_file: str | None = None
 
@@ -66,7 +66,7 @@ class RunInfo:
     plan_file: str | None
     world: str
     seed: int
-    args: Mapping[str, Any] = EMPTY
+    args: Mapping[str, Any] = field(default_factory=lambda: EMPTY)
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,7 +82,7 @@ class TaskBegan:
 
     task: TaskInfo
     time: float
-    scope: Mapping[str, Any] = EMPTY
+    scope: Mapping[str, Any] = field(default_factory=lambda: EMPTY)
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,7 +106,7 @@ class TaskEnded:
     failure_class: str | None = None
     failure_message: str | None = None
     result: Any = None
-    scope: Mapping[str, Any] = EMPTY
+    scope: Mapping[str, Any] = field(default_factory=lambda: EMPTY)
 
 
 @dataclass(frozen=True, slots=True)
