@@ -108,6 +108,8 @@ def collect(
         print_json(result.to_json())
         return
     console.print(collect_table(result.counts()))
+    for target in result.unknown_targets:
+        console.print(f"[yellow]note:[/] no plan or primitive {target!r} in {plan}: automata anchored on it record nothing")
     ok = sum(1 for r in result.runs if str(r.summary.status) == "succeeded")
     console.print(f"{len(result.runs)} run(s), {ok} succeeded; stored in {store_url(store)}")
 

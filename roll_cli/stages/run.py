@@ -45,6 +45,8 @@ class CollectResult:
 
     runs: list[RunResult] = field(default_factory=list)
     spec_hashes: dict[str, str] = field(default_factory=dict)
+    #: Plans the specs anchor on that the run's library does not have (nothing recorded).
+    unknown_targets: list[str] = field(default_factory=list)
 
     def counts(self) -> dict[str, dict[str, int]]:
         """Per automaton: activations, data values and failed activations."""
@@ -100,13 +102,20 @@ def execute(session: Session, store: Any, plan_name: str | None, args: dict[str,
     return results
 
 
-def load_specs(spec_files: Sequence[str | Path], session: Session) -> list[Any]:
-    """Load experience specs, checking names against the plans and the world."""
+def load_specs(spec_files: Sequence[str | Path], session: Session,
+               unknown_targets: list[str] | None = None) -> list[Any]:
+    """Load experience specs, checking names against the plans and the world.
+
+    An automaton anchored on a plan this library does not have is accepted (it records
+    nothing in these runs) and its target is appended to ``unknown_targets``, so the
+    stage can warn: specs describe experience independently of the plan that runs now.
+    """
     from roll_cli.automata import load_experience_spec
 
     return [
         load_experience_spec(f, plans=session.library, primitives=session.world.primitives(),
-                             fluent_names=session.world.fluent_names(), functions=session.functions)
+                             fluent_names=session.world.fluent_names(), functions=session.functions,
+                             strict_targets=False, unknown_targets=unknown_targets)
         for f in spec_files
     ]
 
@@ -128,14 +137,16 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
         learned = learned_functions_for(store, learned_specs)
         session = open_session(plan_file, world_file=world_file, learned=learned)
         try:
-            specs = load_specs(spec_files, session) if spec_files else []
+            unknown: list[str] = []
+            specs = load_specs(spec_files, session, unknown) if spec_files else []
             if plan_name:
                 session.library.get(plan_name)
             spec_ids = {s.content_hash: store.register_spec("experience", s.name, s.content_hash, s.text) for s in specs}
-            automata = AutomataListener(specs, functions=session.functions) if specs else None
+            automata = AutomataListener(specs, functions=session.functions, fluents=session.world) if specs else None
             results = execute(session, store, plan_name, dict(args or {}), [seed + i for i in range(runs)],
                               listeners=listeners, automata=automata, spec_ids=spec_ids, on_run=on_run)
-            return CollectResult(runs=results, spec_hashes={s.name: s.content_hash for s in specs})
+            return CollectResult(runs=results, spec_hashes={s.name: s.content_hash for s in specs},
+                                 unknown_targets=sorted(set(unknown)))
         finally:
             session.close()
     finally:
