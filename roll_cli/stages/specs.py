@@ -66,9 +66,8 @@ def show_spec(path: str | Path, fmt: str = "tree") -> Any:
 def world_map(world_file: str | None, out: str | Path, *, run_id: int | None = None,
               store_url: str | None = None) -> Path:
     """Draw a world's top-down map, with the robot's driven path of a stored run."""
-    from roll_cli.world.kitchen.render import render_map
-
     from roll_cli.world.kitchen import load_layout
+    from roll_cli.world.kitchen.render import render_map
 
     layout = load_layout(world_file)
     path_xy = None
