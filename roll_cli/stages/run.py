@@ -69,8 +69,11 @@ class CollectResult:
 
 def execute(session: Session, store: Any, plan_name: str | None, args: dict[str, Any], seeds: Sequence[int], *,
             listeners: Sequence[PlanListener] = (), automata: Any = None, spec_ids: dict[str, int] | None = None,
-            on_run: Callable[[RunResult], None] | None = None) -> list[RunResult]:
+            on_run: Callable[[RunResult], None] | None = None, store_experiences: bool = True) -> list[RunResult]:
     """Run a plan once per seed, recording each run (and its experiences) in the store.
+
+    With ``store_experiences=False`` (evaluation runs, held-out data) the experiences are
+    returned but only the run and its task tree are stored.
 
     Each run is committed on its own: ``begin_run`` commits a RUNNING row first, and
     ``finish_run`` writes the task tree, the experiences and the final status in one
@@ -94,7 +97,8 @@ def execute(session: Session, store: Any, plan_name: str | None, args: dict[str,
         run_id = store.begin_run(info, datetime.now(UTC))
         summary = interp.run(plan, args, seed=seed)
         experiences = tuple(automata.experiences()) if automata is not None else ()
-        store.finish_run(run_id, summary, experiences, spec_ids or {}, datetime.now(UTC))
+        store.finish_run(run_id, summary, experiences if store_experiences else (), spec_ids or {},
+                         datetime.now(UTC))
         result = RunResult(run_id=run_id, summary=summary, experiences=experiences)
         results.append(result)
         if on_run is not None:

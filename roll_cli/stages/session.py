@@ -65,7 +65,11 @@ def open_session(plan_file: str | Path, *, world_file: str | None = None, gui: b
     world = open_world(world_file, gui=gui)
     try:
         functions: dict[str, Function] = dict(world.functions())
-        functions.update(learned or {})
+        if learned:
+            from roll_cli.learning import bind_fallbacks
+
+            bind_fallbacks(learned, functions)  # programmed defaults come from the world
+            functions.update(learned)
         library = load_library(plan_file, primitives=world.primitives(), functions=tuple(functions))
     except BaseException:
         world.close()

@@ -41,13 +41,13 @@ def validate_file(path: str | Path) -> str:
 
         load_layout(path)
     elif kind == "abstraction":
-        from roll_cli.abstraction import load_abstraction_spec
+        from roll_cli.abstraction import check_abstraction
 
-        load_abstraction_spec(path)
+        check_abstraction(path)
     elif kind == "learning":
-        from roll_cli.learning import load_learning_spec
+        from roll_cli.stages.learn import check_learning_spec
 
-        load_learning_spec(path)
+        check_learning_spec(path)
     return kind
 
 

@@ -1,0 +1,240 @@
+"""Learned functions: callable from plan expressions, served from the newest model.
+
+A learned function takes the raw values a plan has (poses, flags), converts them into
+features with the abstraction's compiled feature expressions, and predicts with the
+newest model version of its problem. It asks its :class:`ModelSource` for the newest
+version on every call (cheap), deserializes a version once and caches it, so a model
+trained while the robot works is used on the next call without a restart. Before any
+model exists it calls the named programmed fallback, or fails with ``no-model``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, Protocol, runtime_checkable
+
+from roll_cli.core.enums import FailureClass
+from roll_cli.core.errors import EvaluationError, LearningError, RollError, SpecError
+from roll_cli.expr import STDLIB, ExprEnv, Function, compile_expr
+from roll_cli.learning.models import load_model, resolve_learner
+from roll_cli.learning.problem import LearningProblem
+from roll_cli.learning.spec import Output
+from roll_cli.learning.train import feature_vector
+
+
+class NoModelError(EvaluationError):
+    """A learned function has no usable model and no fallback; the interpreter turns it
+    into a task failure of class ``no-model``."""
+
+    failure_class: str = FailureClass.NO_MODEL.value
+
+
+@runtime_checkable
+class ModelSource(Protocol):
+    """Where the models of learning problems come from (the stages build one on the store)."""
+
+    def latest_version(self, name: str, code_hash: str) -> int | None:
+        """The newest model version of problem ``name`` whose inputs mean what this
+        problem's do (its :attr:`LearningProblem.code_hash`), or ``None``. Called on every
+        function call: keep it cheap."""
+        ...
+
+    def blob(self, name: str, version: int) -> bytes:
+        """The skops bytes of a model version."""
+        ...
+
+
+class LearnedFunction:
+    """The implementation behind a learned :class:`Function` (see the module docstring).
+
+    Args:
+        problem: The learning problem.
+        source: Where models come from.
+        fallback: The programmed default, used while no model exists.
+    """
+
+    def __init__(self, problem: LearningProblem, source: ModelSource, fallback: Function | None = None) -> None:
+        self.problem = problem
+        self.source = source
+        self.fallback = fallback
+        self._expected = resolve_learner(problem.spec.learner, file=problem.spec.file)
+        self._cache: dict[int, Any] = {}
+        #: The model version used by the last call (``None``: the fallback was used).
+        self.last_version: int | None = None
+
+    def model(self) -> tuple[int, Any] | None:
+        """The newest model as (version, estimator), or ``None`` if there is none.
+
+        Raises:
+            NoModelError: the stored model is refused (not skops, untrusted types).
+        """
+        p = self.problem
+        try:
+            version = self.source.latest_version(p.name, p.code_hash)
+        except RollError as exc:  # e.g. the store became unreachable
+            raise NoModelError(f"{p.function}(): cannot read models of {p.name!r}: {exc}") from None
+        if version is None:
+            return None
+        est = self._cache.get(version)
+        if est is None:
+            try:
+                est = load_model(self.source.blob(p.name, version), self._expected)
+            except LearningError as exc:
+                raise NoModelError(f"{p.function}(): model version {version} of {p.name!r} is refused: "
+                                   f"{exc.message}") from None
+            except RollError as exc:
+                raise NoModelError(f"{p.function}(): cannot read model version {version} of {p.name!r}: "
+                                   f"{exc}") from None
+            self._cache.clear()  # only the newest version is ever used again
+            self._cache[version] = est
+        return version, est
+
+    def __call__(self, ctx: Any, *args: Any) -> Any:
+        p = self.problem
+        found = self.model()
+        if found is None:
+            self.last_version = None
+            fb = self.fallback
+            if fb is None:
+                unbound = (f" and its fallback {p.spec.fallback!r} was never bound to the world's functions"
+                           if p.spec.fallback else " and it has no fallback")
+                raise NoModelError(f"{p.function}(): no model of learning problem {p.name!r} has been trained "
+                                   f"yet{unbound}; run roll learn")
+            return fb.fn(ctx, *args) if fb.needs_ctx else fb.fn(*args)
+        version, est = found
+        self.last_version = version
+        feats = p.conversion.features(dict(zip(p.spec.params, args, strict=True)))
+        try:
+            x = [feature_vector(feats, p.spec.features)]
+        except LearningError as exc:
+            raise EvaluationError(f"{p.function}(): {exc.message}") from None
+        return _output(p, est, x)[0]
+
+
+def _output(p: LearningProblem, est: Any, X: list[list[float]]) -> list[Any]:
+    import numpy as np
+
+    Xa = np.asarray(X, dtype=float)
+    if p.spec.output is Output.PROBABILITY:
+        return [float(v) for v in est.predict_proba(Xa)[:, -1]]
+    return [v.item() if hasattr(v, "item") else v for v in est.predict(Xa)]
+
+
+def learned_function(problem: LearningProblem, source: ModelSource, fallback: Function | None = None) -> Function:
+    """The expression-language :class:`Function` of one learning problem."""
+    n = len(problem.spec.params)
+    impl = LearnedFunction(problem, source, fallback)
+    return Function(fn=impl, min_args=n, max_args=n, needs_ctx=True,
+                    doc=f"learned: {problem.spec.function}({', '.join(problem.spec.params)}) "
+                        f"[{problem.name}]")
+
+
+def compile_fallback(problem: LearningProblem, fallbacks: Mapping[str, Function]) -> Function | None:
+    """The problem's programmed default as a function of its parameters, or ``None``.
+
+    ``fallback: programmed_navigation_time(start, goal)`` is an expression over the
+    parameters, calling functions of ``fallbacks`` (and the stdlib); a bare name ``f``
+    means ``f(param1, param2, ...)``. Functions that need the evaluation context cannot be
+    used here.
+
+    Raises:
+        SpecError: unknown functions or names, wrong number of arguments.
+    """
+    s = problem.spec
+    if s.fallback is None:
+        return None
+    text = s.fallback.strip()
+    if text.isidentifier():
+        if text not in fallbacks:
+            known = ", ".join(sorted(fallbacks)) or "none"
+            raise SpecError(f"fallback {text!r} is not a known function (known: {known})", file=s.file,
+                            line=s.line("fallback"))
+        text = f"{text}({', '.join(s.params)})"
+    ctx_fns = sorted(n for n, f in fallbacks.items() if f.needs_ctx)
+    env = ExprEnv(functions={**STDLIB, **{n: f for n, f in fallbacks.items() if not f.needs_ctx}},
+                  names=frozenset(s.params))
+    try:
+        compiled = compile_expr(text, env, file=s.file, line=s.line("fallback"))
+    except SpecError as exc:
+        hint = f" (functions that need the plan's context cannot be fallbacks: {', '.join(ctx_fns)})" if ctx_fns else ""
+        raise SpecError(f"fallback: {exc.message}{hint}", file=s.file, line=s.line("fallback")) from None
+    params = s.params
+
+    def call(*args: Any) -> Any:
+        return compiled(dict(zip(params, args, strict=True)))
+
+    n = len(params)
+    return Function(fn=call, min_args=n, max_args=n, doc=f"fallback of {s.function}: {text}")
+
+
+def learned_functions(problems: Sequence[LearningProblem], model_source: ModelSource,
+                      fallbacks: Mapping[str, Function] | None) -> dict[str, Function]:
+    """The learned functions of several problems, by function name.
+
+    Args:
+        problems: The learning problems.
+        model_source: Where their models come from.
+        fallbacks: Programmed functions by name (e.g. the world's functions) that the
+            problems' ``fallback:`` expressions may call. ``None``: bind them later with
+            :func:`bind_fallbacks` (until then a call without a model fails ``no-model``).
+
+    Raises:
+        SpecError: a bad fallback (see :func:`compile_fallback`), or two problems
+            providing the same function.
+    """
+    out: dict[str, Function] = {}
+    for p in problems:
+        s = p.spec
+        if s.function in out:
+            raise SpecError(f"two learning problems provide function {s.function!r}", file=s.file,
+                            line=s.line("function"))
+        fb = compile_fallback(p, fallbacks) if fallbacks is not None else None
+        out[s.function] = learned_function(p, model_source, fb)
+    return out
+
+
+def bind_fallbacks(functions: Mapping[str, Function], fallbacks: Mapping[str, Function]) -> None:
+    """Compile and attach the programmed fallbacks of learned functions made with
+    ``fallbacks=None``, once the world's functions are known (e.g. when a session opens).
+    Functions that are not learned ones are ignored.
+
+    Raises:
+        SpecError: a fallback names an unknown function or has the wrong arguments.
+    """
+    for f in functions.values():
+        impl = f.fn
+        if isinstance(impl, LearnedFunction):
+            impl.fallback = compile_fallback(impl.problem, fallbacks)
+
+
+def predict_rows(problem: LearningProblem, model: Any, raw_rows: Sequence[Mapping[str, Any]]) -> list[Any]:
+    """Predict for raw experience rows with a given model: batch input conversion + predict.
+
+    Args:
+        problem: The learning problem.
+        model: A fitted estimator (e.g. from :func:`roll_cli.learning.load_model`).
+        raw_rows: Raw rows by column (``start@begin``, ...), e.g. the rows of
+            ``store.flatten`` as mappings or :attr:`SourceRow.columns`.
+
+    Raises:
+        EvaluationError: a row lacks a column or a feature fails on it.
+    """
+    if not raw_rows:
+        return []
+    conv = problem.conversion
+    names = problem.spec.features
+    X = []
+    for i, row in enumerate(raw_rows):
+        feats = conv.features(conv.args_from_columns(row))
+        try:
+            X.append(feature_vector(feats, names, i))
+        except LearningError as exc:
+            raise EvaluationError(exc.message) from None
+    return _output(problem, model, X)
+
+
+def predict_args(problem: LearningProblem, model: Any, args: Sequence[Mapping[str, Any]]) -> list[Any]:
+    """Predict for calls given as parameter mappings (``{"start": ..., "goal": ...}``)."""
+    conv = problem.conversion
+    X = [feature_vector(conv.features(a), problem.spec.features, i) for i, a in enumerate(args)]
+    return _output(problem, model, X) if X else []

@@ -1,0 +1,199 @@
+"""``roll evaluate``: run a plan and compare the predictions of learned models and
+programmed functions with what happened.
+
+Evaluation runs are held-out test data (docs/decisions.md, D5): the run and its task
+tree are stored, the comparison goes to the evaluations table, and the activations are
+not stored as raw experience, so they never leak into training.
+
+Each prediction is made from the raw values at the task's begin, through the learning
+problem's input conversion: exactly what a plan calling the learned function would get.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from roll_cli.core.errors import LearningError, SpecError
+from roll_cli.core.records import Experience
+from roll_cli.evaluation import PredictorScore, score
+from roll_cli.stages.run import RunResult, execute, load_specs
+from roll_cli.stages.session import open_session
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """One task of an evaluation run: what happened and what each predictor said."""
+
+    run_id: int
+    experience_key: int
+    actual: float
+    predicted: dict[str, float]
+
+
+@dataclass
+class EvaluateResult:
+    """The outcome of ``roll evaluate``."""
+
+    plan: str
+    runs: list[RunResult]
+    predictors: list[PredictorScore]
+    predictions: list[Prediction] = field(default_factory=list)
+    evaluation_ids: list[int] = field(default_factory=list)
+
+    def score(self, name: str) -> PredictorScore:
+        """The score of one predictor."""
+        for p in self.predictors:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain data for ``--json``."""
+        return {
+            "plan": self.plan,
+            "runs": [r.run_id for r in self.runs],
+            "tasks": len(self.predictions),
+            "predictors": [p.to_json() for p in self.predictors],
+            "evaluation_ids": self.evaluation_ids,
+        }
+
+
+def _resolve_model(ref: str) -> Path:
+    p = Path(ref)
+    if p.suffix in (".yaml", ".yml"):
+        if not p.exists():
+            raise SpecError("no such learning spec", file=ref)
+        return p
+    cand = Path("specs/learn") / f"{ref}.yaml"
+    if cand.exists():
+        return cand
+    raise SpecError(f"--model {ref!r}: give a learning spec file, or a name with a spec at {cand}")
+
+
+def _rows(experiences: Sequence[Experience], automaton: str, run_id: int, plan: str) -> list[Any]:
+    """Source rows (with their child rows) of the activations of ``automaton``."""
+    from roll_cli.abstraction import row_from_experience
+
+    by_parent: dict[int | None, list[Experience]] = {}
+    for e in experiences:
+        by_parent.setdefault(e.parent_key, []).append(e)
+
+    def build(e: Experience) -> Any:
+        kids = [build(c) for c in by_parent.get(e.key, [])]
+        return row_from_experience(e, id=e.key, run_id=run_id, plan=plan, children=kids)
+
+    return [build(e) for e in experiences if e.automaton == automaton]
+
+
+def _baseline(expr: str, params: Sequence[str], functions: dict[str, Any]) -> Any:
+    """A programmed function as a function of the problem's raw parameters: a bare name is
+    called with as many leading parameters as it takes."""
+    from roll_cli.expr import STDLIB, ExprEnv, compile_expr
+
+    text = expr.strip()
+    if text.isidentifier():
+        f = functions.get(text)
+        if f is None:
+            raise SpecError(f"--baseline {text!r} is not a known function (known: {', '.join(sorted(functions))})")
+        n = len(params) if f.max_args is None else min(len(params), f.max_args)
+        text = f"{text}({', '.join(params[:n])})"
+    env = ExprEnv(functions={**STDLIB, **{k: v for k, v in functions.items() if not v.needs_ctx}},
+                  names=frozenset(params))
+    return compile_expr(text, env, file="--baseline")
+
+
+def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, plan_name: str | None = None,
+             baselines: Sequence[str] = (), runs: int = 1, seed: int = 0, world_file: str | None = None,
+             names: dict[str, str] | None = None, evaluation_name: str | None = None) -> EvaluateResult:
+    """Run ``plan`` ``runs`` times and score each model and baseline on its tasks.
+
+    Args:
+        models: Learning spec files (or names of specs in ``specs/learn``).
+        plan_file: The plan to run.
+        store_url: The store with the models; runs and evaluations are written to it.
+        plan_name: The plan in the file (default: its first).
+        baselines: Programmed functions (names or expressions over the first model's
+            function parameters), e.g. ``programmed_navigation_time``.
+        runs: Evaluation runs (seeds ``seed``, ``seed+1``, ...).
+        seed: The first seed.
+        world_file: The world layout.
+        names: Display names of the predictors (model name or baseline -> label).
+        evaluation_name: Name the evaluation is stored under (default: the models' names).
+
+    Raises:
+        SpecError, LearningError, StoreError: bad input; nothing is written then.
+    """
+    from roll_cli.automata import AutomataListener
+    from roll_cli.learning import predict_rows
+    from roll_cli.stages.learn import model_for, problem_on_store
+    from roll_cli.store import open_store
+
+    if not models:
+        raise SpecError("give at least one --model")
+    labels = dict(names or {})
+    store = open_store(store_url, create=False)
+    try:
+        problems = [problem_on_store(store, _resolve_model(m)) for m in models]
+        loaded = [(p, a, *model_for(store, p)) for p, a in problems]
+        first_problem, first_abs = problems[0]
+        raw = first_abs.chain()[0]
+        automaton, collect_path = raw.spec.source.automaton, raw.spec.source.collect
+        if collect_path is None:
+            raise SpecError(f"abstraction {raw.name!r} names no collect spec (source.collect); "
+                            "evaluate needs it to record the tasks", file=raw.spec.file)
+        for p, a in problems[1:]:
+            if a.chain()[0].spec.source.automaton != automaton:
+                raise SpecError(f"models {first_problem.name!r} and {p.name!r} learn from different experiences")
+        # The actual target: the first link of the chain that computes it (before any
+        # training-set filter of the later links).
+        target = first_problem.spec.target
+        truth = next((link for link in first_abs.chain() if target in link.feature_names), first_abs)
+        session = open_session(plan_file, world_file=world_file)
+        try:
+            specs = load_specs([collect_path], session)
+            base = [(b, _baseline(b, first_problem.spec.params, session.functions)) for b in baselines]
+            listener = AutomataListener(specs, functions=session.functions, fluents=session.world)
+            plan = plan_name or session.library.default_plan
+            results = execute(session, store, plan, {}, [seed + i for i in range(runs)], automata=listener,
+                              store_experiences=False)
+        finally:
+            session.close()
+        predictions: list[Prediction] = []
+        per_run: dict[int, list[Prediction]] = {}
+        for r in results:
+            rows = _rows(r.experiences, automaton, r.run_id, plan)
+            actual = {ar.source_id: float(ar.features[target]) for ar in truth.apply(rows).rows}
+            kept = [row for row in rows if row.id in actual]
+            if not kept:
+                continue
+            preds: dict[str, list[float]] = {}
+            for p, _a, _version, model in loaded:
+                preds[labels.get(p.name, p.name)] = [float(v) for v in predict_rows(p, model, [k.columns for k in kept])]
+            for b, compiled in base:
+                preds[labels.get(b, b)] = [
+                    float(compiled(first_problem.conversion.args_from_columns(k.columns))) for k in kept]
+            for i, k in enumerate(kept):
+                pr = Prediction(r.run_id, k.id, actual[k.id], {n: v[i] for n, v in preds.items()})
+                predictions.append(pr)
+                per_run.setdefault(r.run_id, []).append(pr)
+        if not predictions:
+            raise LearningError(f"the evaluation runs of {plan!r} produced no {automaton!r} experience to compare")
+        n_train = {labels.get(p.name, p.name): int(_meta_n(store, p.name, v)) for p, _a, v, _m in loaded}
+        pred_names = list(predictions[0].predicted)
+        scores = [score(n, [x.predicted[n] for x in predictions], [x.actual for x in predictions], n_train.get(n))
+                  for n in pred_names]
+        ev_name = evaluation_name or "+".join(p.name for p, _a in problems)
+        ev_ids = [store.save_evaluation(ev_name, run_id, [
+            {"experience": x.experience_key, "actual": x.actual, **x.predicted} for x in preds_]) for run_id, preds_ in
+            per_run.items()]
+        return EvaluateResult(plan=plan, runs=results, predictors=scores, predictions=predictions, evaluation_ids=ev_ids)
+    finally:
+        store.close()
+
+
+def _meta_n(store: Any, name: str, version: int) -> int:
+    m = store.model(name, version)
+    return int(m.metrics.get("n_train", len(m.trained_on)))

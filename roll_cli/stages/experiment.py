@@ -1,0 +1,190 @@
+"""``roll experiment figure7``: the paper's evaluation (section 4), through the same
+stages as a user would run them: collect, abstract, learn and evaluate, on the store.
+
+One iteration, exactly as the paper:
+
+1. run the current household plan, collecting natural navigation experience with
+   ``specs/navigation_time.yaml`` (``roll collect``);
+2. collect artificial experience: ``random-navigation`` with 30 generated goals, with
+   the same, unchanged spec (``roll collect``);
+3. train two regression trees, one on all natural and one on all artificial experience
+   so far (``roll abstract`` + ``roll learn``, same features and learner settings);
+4. run the current plan again and compare both trees and the programmed function with
+   the actual durations of its navigation tasks (``roll evaluate``).
+
+Iterations ``1..switch_at`` run ``set-the-table``, later ones ``cook-pasta``. Each seed
+has its own store (``OUT/stores/seed-N.db``), so seeds can run in parallel. Seeds of the
+runs are derived, never picked: natural ``10000*seed + i``, artificial
+``10000*seed + 1000 + i``, evaluation ``10000*seed + 2000 + i``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from roll_cli.evaluation.figure7 import (
+    ARTIFICIAL,
+    NATURAL,
+    PROGRAMMED,
+    Claim,
+    Row,
+    check_claims,
+    plot,
+    report,
+    write_csv,
+)
+
+SPEC = Path("specs/navigation_time.yaml")
+ABSTRACTIONS = (Path("specs/abstract/navigation_natural.yaml"), Path("specs/abstract/navigation_artificial.yaml"))
+MODELS = {NATURAL: Path("specs/learn/navigation_time_natural.yaml"),
+          ARTIFICIAL: Path("specs/learn/navigation_time_artificial.yaml")}
+BASELINE = "programmed_navigation_time"
+PLANS = {"set-the-table": Path("plans/set_table.yaml"), "cook-pasta": Path("plans/cook_pasta.yaml")}
+ARTIFICIAL_PLAN = Path("plans/random_navigation.yaml")
+
+
+@dataclass
+class Figure7Result:
+    """The measured rows, the checked claims and where the outputs are."""
+
+    rows: list[Row]
+    claims: list[Claim]
+    out: Path
+    wall_s: float
+    seeds: list[int] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain data for ``--json``."""
+        return {
+            "out": str(self.out), "wall_s": round(self.wall_s, 1), "seeds": self.seeds,
+            "claims": [{"number": c.number, "claim": c.text, "measured": c.measured, "pass": c.passed}
+                       for c in self.claims],
+            "rows": [r.__dict__ for r in self.rows],
+        }
+
+    def table(self) -> Any:
+        """The claims as a rich table."""
+        from rich.table import Table
+
+        t = Table(title=f"Figure 7 claims (seeds {', '.join(map(str, self.seeds))}; {self.wall_s:.0f} s)")
+        t.add_column("#")
+        t.add_column("claim")
+        t.add_column("measured")
+        t.add_column("result")
+        for c in self.claims:
+            t.add_row(str(c.number), c.text, c.measured, "[green]PASS[/]" if c.passed else "[red]FAIL[/]")
+        return t
+
+
+def plan_for(iteration: int, switch_at: int) -> str:
+    """The household plan of an iteration."""
+    return "set-the-table" if iteration <= switch_at else "cook-pasta"
+
+
+def _collect_artificial(store: str, seed: int, n: int) -> int:
+    from roll_cli.stages.run import collect
+
+    res = collect([SPEC], ARTIFICIAL_PLAN, store, runs=1, seed=seed, args={"n": n})
+    return sum(len(r.experiences) for r in res.runs)
+
+
+def run_seed(seed: int, *, iterations: int, switch_at: int, out: Path, artificial: int = 30,
+             parallel_artificial: bool = False,
+             on_iteration: Callable[[int, int], None] | None = None) -> list[Row]:
+    """The whole protocol for one seed, on its own fresh store. Returns its rows."""
+    from roll_cli.stages.abstract import abstract
+    from roll_cli.stages.evaluate import evaluate
+    from roll_cli.stages.learn import learn
+    from roll_cli.stages.run import collect
+
+    store_dir = out / "stores"
+    store_dir.mkdir(parents=True, exist_ok=True)
+    db = store_dir / f"seed-{seed}.db"
+    for suffix in ("", "-wal", "-shm"):
+        Path(f"{db}{suffix}").unlink(missing_ok=True)
+    store = str(db)
+    rows: list[Row] = []
+    base = 10_000 * seed
+    pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) if parallel_artificial else None
+    try:
+        for i in range(1, iterations + 1):
+            plan = plan_for(i, switch_at)
+            fut: Future[int] | None = None
+            if pool is not None:
+                fut = pool.submit(_collect_artificial, store, base + 1000 + i, artificial)
+            collect([SPEC], PLANS[plan], store, runs=1, seed=base + i)
+            if fut is not None:
+                fut.result()
+            else:
+                _collect_artificial(store, base + 1000 + i, artificial)
+            for a in ABSTRACTIONS:
+                abstract(a, store)
+            n_train = {name: learn(spec, store).n_rows for name, spec in MODELS.items()}
+            ev = evaluate([str(MODELS[NATURAL]), str(MODELS[ARTIFICIAL])], PLANS[plan], store,
+                          baselines=[BASELINE], seed=base + 2000 + i,
+                          names={"navigation_time_natural": NATURAL, "navigation_time_artificial": ARTIFICIAL,
+                                 BASELINE: PROGRAMMED},
+                          evaluation_name="figure7")
+            for name in (PROGRAMMED, NATURAL, ARTIFICIAL):
+                rows.append(Row(seed, i, plan, name, n_train.get(name, 0), ev.score(name).mae))
+            if on_iteration is not None:
+                on_iteration(seed, i)
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    return rows
+
+
+def _worker(seed: int, kwargs: dict[str, Any], queue: Any) -> list[Row]:
+    return run_seed(seed, on_iteration=lambda s, i: queue.put((s, i)), **kwargs)
+
+
+def figure7(seeds: Sequence[int], *, iterations: int = 30, switch_at: int = 15, out: Path = Path("data/results/figure7"),
+            jobs: int = 2, artificial: int = 30, progress: bool = True) -> Figure7Result:
+    """Run the protocol for every seed and write ``figure7.csv``, ``figure7.png`` and
+    ``report.md`` to ``out``.
+
+    With ``jobs`` > 1, seeds run in parallel processes; with one seed, the artificial
+    collection of each iteration runs in a second process beside the natural one (two
+    collectors on one store).
+    """
+    from roll_cli.cli.render import progress_bar  # rendering only; no stage logic there
+
+    seeds = list(dict.fromkeys(seeds))
+    out = Path(out)
+    t0 = time.perf_counter()
+    kwargs = {"iterations": iterations, "switch_at": switch_at, "out": out, "artificial": artificial}
+    rows: list[Row] = []
+    total = iterations * len(seeds)
+    with progress_bar(f"figure 7 ({len(seeds)} seed(s))", total, enabled=progress) as advance:
+        if jobs > 1 and len(seeds) > 1:
+            ctx = mp.get_context("spawn")
+            with ctx.Manager() as manager:
+                queue = manager.Queue()
+                with ProcessPoolExecutor(min(jobs, len(seeds)), mp_context=ctx) as pool:
+                    futs = [pool.submit(_worker, s, kwargs, queue) for s in seeds]
+                    done = 0
+                    while done < total:
+                        s, i = queue.get()
+                        done += 1
+                        advance(1, f"seed {s}, iteration {i}")
+                    for f in futs:
+                        rows.extend(f.result())
+        else:
+            for s in seeds:
+                rows.extend(run_seed(s, parallel_artificial=jobs > 1,
+                                     on_iteration=lambda s_, i: advance(1, f"seed {s_}, iteration {i}"), **kwargs))
+    claims = check_claims(rows, switch_at=switch_at, iterations=iterations)
+    wall = time.perf_counter() - t0
+    write_csv(rows, out / "figure7.csv")
+    plot(rows, out / "figure7.png", switch_at=switch_at if iterations > switch_at else None)
+    header = (f"`roll experiment figure7 --seeds {','.join(map(str, seeds))} --iterations {iterations} "
+              f"--switch-at {switch_at} --jobs {jobs}`: {wall:.0f} s wall on this machine.")
+    report(rows, claims, out / "report.md", header=header)
+    return Figure7Result(rows=rows, claims=claims, out=out, wall_s=wall, seeds=seeds)

@@ -1,0 +1,202 @@
+"""``roll learn``: train a learning problem on its (freshly updated) experience, store the
+model with skops; and the learned functions plans call, served from the store."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from roll_cli.abstraction import Abstraction, compile_chain, load_chain, resolve_ref
+from roll_cli.core.errors import SpecError
+from roll_cli.expr import Function
+from roll_cli.learning import (
+    LearningProblem,
+    LearningSpec,
+    dump_model,
+    learned_functions,
+    load_learning_spec,
+    load_model,
+    make_problem,
+    resolve_learner,
+    train,
+)
+from roll_cli.stages.abstract import AbstractResult, raw_spec_hash, stored_rows, update, version_text
+
+
+@dataclass(frozen=True, slots=True)
+class LearnResult:
+    """What ``roll learn`` did.
+
+    Attributes:
+        name: The learning problem (and model) name.
+        function: The function it provides, with its parameters.
+        version: The stored model version.
+        spec_hash: The problem's version (spec content and experience version).
+        experience: The abstraction it learned from.
+        experience_hash: That abstraction's version.
+        learner: The estimator class.
+        kind: ``regression`` or ``classification``.
+        n_rows: Training rows.
+        n_dropped: Rows dropped for a missing feature or target.
+        metrics: Cross-validated metrics.
+        abstraction: What updating the experience did.
+    """
+
+    name: str
+    function: str
+    version: int
+    spec_hash: str
+    experience: str
+    experience_hash: str
+    learner: str
+    kind: str
+    n_rows: int
+    n_dropped: int
+    metrics: Mapping[str, float]
+    abstraction: AbstractResult
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain data for ``--json`` and the CLI table."""
+        return {
+            "name": self.name, "function": self.function, "version": self.version,
+            "spec_hash": self.spec_hash, "experience": self.experience,
+            "experience_version": self.experience_hash[:12], "learner": self.learner, "kind": self.kind,
+            "training_rows": self.n_rows, "dropped_rows": self.n_dropped,
+            **{f"cv_{k}": (round(v, 4) if k != "folds" else int(v)) for k, v in self.metrics.items()},
+            "new_experience_rows": self.abstraction.written,
+        }
+
+
+def problem_on_store(store: Any, spec: str | Path | LearningSpec) -> tuple[LearningProblem, Abstraction]:
+    """Load a learning problem and compile its abstraction chain against the store's raw
+    spec version; the problem's input conversion uses that chain's feature code.
+
+    Raises:
+        SpecError: a bad learning spec or abstraction, or features and parameters that do
+            not fit the abstraction.
+    """
+    ls = spec if isinstance(spec, LearningSpec) else load_learning_spec(spec)
+    resolve_learner(ls.learner, file=ls.file, line=ls.line("learner"))
+    afile = resolve_ref(ls.experience, ls.file, "abstract", line=ls.line("experience"))
+    chain = load_chain(afile)
+    if not ls.experience.endswith((".yaml", ".yml")) and chain[-1].name != ls.experience:
+        raise SpecError(f"{afile} defines abstraction {chain[-1].name!r}, not {ls.experience!r}", file=ls.file,
+                        line=ls.line("experience"))
+    a = compile_chain(chain, raw_spec_hash(store, chain[0]))
+    if ls.target not in a.feature_names:
+        raise SpecError(f"target {ls.target!r} is not a feature of abstraction {a.name!r} "
+                        f"(its features: {', '.join(a.feature_names)})", file=ls.file, line=ls.line("target"))
+    conv = a.conversion(ls.params, ls.features, file=ls.file, line=ls.line("function"))
+    return make_problem(ls, conv, a.name, a.content_hash, a.lineage, a.code_hash), a
+
+
+def check_learning_spec(spec: str | Path) -> LearningProblem:
+    """Load and fully check a learning spec without a store (schema, learner, the
+    abstraction chain and its expressions, features, target, fallback syntax); for
+    ``roll spec validate``. Fallback function names are checked when the functions are
+    built, against the world's functions."""
+    class _NoStore:
+        def spec_hashes(self, automaton: str) -> list[tuple[str, int]]:
+            return []
+
+    return problem_on_store(_NoStore(), spec)[0]
+
+
+def learn(spec: str | Path, store_url: str) -> LearnResult:
+    """``roll learn --spec FILE``: update the experience, train, cross-validate, store.
+
+    Raises:
+        SpecError: a bad spec. LearningError: too little data (says how much is missing),
+            a single class, non-numeric features. StoreError: a bad store.
+    """
+    from roll_cli.store import open_store
+
+    load_learning_spec(spec)  # check the spec before touching the store
+    store = open_store(store_url, create=True)
+    try:
+        problem, a = problem_on_store(store, spec)
+        upd = update(store, a)
+        store.register_spec("learning", problem.name, problem.content_hash,
+                            version_text(problem.spec.text, problem.spec.file, (*problem.lineage, problem.content_hash)))
+        model = train(problem, stored_rows(store, a))
+        blob = dump_model(model.estimator)
+        ls = problem.spec
+        meta = {"function": ls.function, "params": list(ls.params), "features": list(ls.features),
+                "target": ls.target, "learner": ls.learner, "learner_params": dict(ls.learner_params),
+                "kind": str(model.kind), "output": str(ls.output), "experience": problem.experience,
+                "experience_hash": problem.experience_hash, "lineage": list(problem.lineage),
+                "code_hash": problem.code_hash,
+                "classes": list(model.classes), "dropped_rows": model.n_dropped, "spec_file": ls.file}
+        metrics = {**model.metrics, "n_train": model.n_rows}
+        version = store.save_model(problem.name, problem.content_hash, blob, metrics, model.trained_on, meta)
+        return LearnResult(
+            name=problem.name, function=f"{ls.function}({', '.join(ls.params)})", version=version,
+            spec_hash=problem.content_hash, experience=problem.experience, experience_hash=problem.experience_hash,
+            learner=ls.learner, kind=str(model.kind), n_rows=model.n_rows, n_dropped=model.n_dropped,
+            metrics=model.metrics, abstraction=upd)
+    finally:
+        store.close()
+
+
+class StoreModelSource:
+    """A :class:`roll_cli.learning.ModelSource` on an open store: the newest model version
+    whose ``meta["code_hash"]`` is the problem's code hash (models whose inputs mean
+    something else are never used)."""
+
+    def __init__(self, store: Any) -> None:
+        self.store = store
+        self._blob: dict[tuple[str, int], bytes] = {}
+
+    def latest_version(self, name: str, code_hash: str) -> int | None:
+        """Newest version of ``name`` with ``code_hash``; ``None`` if there is none."""
+        row = self.store.latest_model(name)
+        if row is None:
+            return None
+        if row.meta.get("code_hash") != code_hash:
+            row = next((r for r in self.store.models(name) if r.meta.get("code_hash") == code_hash), None)
+            if row is None:
+                return None
+        self._blob = {(name, row.version): row.blob}
+        return int(row.version)
+
+    def blob(self, name: str, version: int) -> bytes:
+        """The skops bytes of one version."""
+        b = self._blob.get((name, version))
+        return b if b is not None else self.store.model(name, version).blob
+
+
+def learned_functions_on_store(store: Any, learned_specs: Sequence[str | Path],
+                               fallbacks: Mapping[str, Function] | None = None) -> dict[str, Function]:
+    """The learned functions of learning specs, served from ``store``'s newest models.
+
+    Args:
+        store: An open store; it must stay open while the functions are used.
+        learned_specs: Learning spec files.
+        fallbacks: Functions the specs' ``fallback:`` expressions may call (the world's
+            functions). ``None``: bind them later with
+            :func:`roll_cli.learning.bind_fallbacks` once the world is open.
+
+    Raises:
+        SpecError: bad specs or fallbacks.
+    """
+    problems = [problem_on_store(store, s)[0] for s in learned_specs]
+    return learned_functions(problems, StoreModelSource(store), fallbacks)
+
+
+def model_for(store: Any, problem: LearningProblem, version: int | None = None) -> tuple[int, Any]:
+    """A stored model of a problem, deserialized with the trusted-type check: the newest
+    for the problem's version, or a given version.
+
+    Raises:
+        LearningError: there is no such model; ModelRefused: the blob is refused.
+    """
+    from roll_cli.core.errors import LearningError
+
+    src = StoreModelSource(store)
+    v = version if version is not None else src.latest_version(problem.name, problem.code_hash)
+    if v is None:
+        raise LearningError(f"no model of learning problem {problem.name!r} for its current version; run roll learn",
+                            file=problem.spec.file)
+    return v, load_model(src.blob(problem.name, v), resolve_learner(problem.spec.learner))
