@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from roll_cli.core.errors import SpecError
-from roll_cli.spec import detect_kind, load_yaml, validate
+from roll_cli.spec import detect_kind, load_yaml
 
 
 def validate_file(path: str | Path) -> str:
@@ -23,18 +23,17 @@ def validate_file(path: str | Path) -> str:
     file = str(path)
     doc = load_yaml(path)
     kind = detect_kind(doc, file)
-    validate(doc, kind, file)
+    # each kind's loader validates against its JSON Schema (with its own normalisation,
+    # e.g. YAML 1.1 reads a bare `on:` key as true in with-retry) and then checks names
     if kind == "plan":
         from roll_cli.plan import load_library
-        from roll_cli.world.kitchen import kitchen_interface
 
-        prims, fns, _fluents = kitchen_interface()
+        prims, fns, _fluents = _kitchen_interface()
         load_library(path, primitives=prims, functions=tuple(fns))
     elif kind == "experience":
         from roll_cli.automata import load_experience_spec
-        from roll_cli.world.kitchen import kitchen_interface
 
-        prims, fns, fluents = kitchen_interface()
+        prims, fns, fluents = _kitchen_interface()
         load_experience_spec(path, primitives=prims, fluent_names=fluents, functions=fns)
     elif kind == "world":
         from roll_cli.world.kitchen import load_layout
@@ -49,6 +48,18 @@ def validate_file(path: str | Path) -> str:
 
         check_learning_spec(path)
     return kind
+
+
+def _kitchen_interface() -> tuple[Any, Any, Any]:
+    """The default kitchen's primitives, functions and fluent names (it is built once,
+    headless, to ask it)."""
+    from roll_cli.world.kitchen import load_world
+
+    world = load_world(None)
+    try:
+        return dict(world.primitives()), dict(world.functions()), world.fluent_names()
+    finally:
+        world.close()
 
 
 def show_spec(path: str | Path, fmt: str = "tree") -> Any:

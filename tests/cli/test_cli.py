@@ -1,0 +1,131 @@
+"""The ``roll`` CLI end to end: typer's runner in-process, and real subprocesses where
+stdout must be clean JSON. Real pybullet kitchen, real SQLite files."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from roll_cli.cli.app import app
+
+ROOT = Path(__file__).resolve().parents[2]
+runner = CliRunner()
+
+
+def roll(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "roll_cli.cli.app", *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_help_lists_the_stage_commands() -> None:
+    res = runner.invoke(app, ["--help"])
+    assert res.exit_code == 0
+    for cmd in ("run", "collect", "abstract", "learn", "evaluate", "spec", "store", "experiment"):
+        assert cmd in res.output
+
+
+def test_unbuilt_commands_say_so_and_exit_2() -> None:
+    for cmd in ("model", "agenda"):
+        res = runner.invoke(app, [cmd])
+        assert res.exit_code == 2
+        assert "not built yet" in res.output
+
+
+def test_run_json_summary_and_store(tmp_path: Path) -> None:
+    db = tmp_path / "roll.db"
+    res = roll("run", "plans/set_table.yaml", "--store", str(db), "--seed", "3", "--json")
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)  # stdout is pure JSON
+    assert set(out) >= {"run_id", "plan", "status", "sim_time", "task_count", "tasks_per_primitive"}
+    assert out["plan"] == "set-the-table" and out["status"] == "succeeded"
+    assert out["tasks_per_primitive"]["navigate"] >= 5
+    assert out["sim_time"] > 30
+    with sqlite3.connect(db) as c:
+        (n_runs,) = c.execute("select count(*) from runs").fetchone()
+        (n_tasks,) = c.execute("select count(*) from tasks where run_id = ?", (out["run_id"],)).fetchone()
+    assert n_runs == 1 and n_tasks == out["task_count"]
+
+
+def test_collect_json_counts_experiences(tmp_path: Path) -> None:
+    db = tmp_path / "roll.db"
+    res = roll("collect", "--spec", "specs/navigation_time.yaml", "--spec", "specs/person_in_kitchen.yaml",
+               "--plan", "plans/random_navigation.yaml", "--args", "{n: 4}", "--runs", "2", "--store", str(db),
+               "--json")
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert len(out["runs"]) == 2
+    assert out["experiences"]["navigation"] == sum(r["tasks_per_primitive"]["navigate"] for r in out["runs"])
+
+
+@pytest.mark.parametrize(
+    ("content", "needle"),
+    [
+        ("plans:\n  p:\n    body:\n      - nosuchthing: {}\n", "nosuchthing"),
+        ("plans:\n  p:\n    body: [ {seq: [}\n", "malformed YAML"),
+        ("plans:\n  p:\n    body:\n      - let: {x: \"__import__('os')\"}\n", "__import__"),
+        ("plans:\n  p:\n    body:\n      - wait: !!python/object/apply:os.system ['true']\n", "tags"),
+    ],
+)
+def test_bad_plan_exits_2_with_file_and_line_and_writes_nothing(tmp_path: Path, content: str, needle: str) -> None:
+    plan = tmp_path / "bad.yaml"
+    plan.write_text(content)
+    db = tmp_path / "roll.db"
+    res = runner.invoke(app, ["run", str(plan), "--store", str(db)])
+    assert res.exit_code == 2, res.output
+    assert str(plan) in res.output and needle in res.output
+    assert ":" + str(content.count("\n")) in res.output or ":3" in res.output or ":4" in res.output
+    if db.exists():
+        with sqlite3.connect(db) as c:
+            assert c.execute("select count(*) from runs").fetchone() == (0,)
+
+
+def test_unknown_plan_name_exits_2(tmp_path: Path) -> None:
+    res = runner.invoke(app, ["run", "plans/set_table.yaml", "--plan-name", "nope", "--store", str(tmp_path / "r.db")])
+    assert res.exit_code == 2
+    assert "nope" in res.output and "set-the-table" in res.output
+
+
+def test_unknown_fluent_in_spec_exits_2_with_line(tmp_path: Path) -> None:
+    spec = tmp_path / "s.yaml"
+    spec.write_text("automata:\n  - automaton: a\n    invariant: {plan-execution: navigate}\n"
+                    "    begin:\n      x: fluent(\"no-such-fluent\")\n")
+    res = runner.invoke(app, ["collect", "--spec", str(spec), "--plan", "plans/set_table.yaml",
+                              "--store", str(tmp_path / "r.db")])
+    assert res.exit_code == 2
+    assert f"{spec}:5" in res.output and "no-such-fluent" in res.output
+
+
+def test_spec_validate_all_shipped_files() -> None:
+    files = sorted(str(p.relative_to(ROOT)) for pattern in ("specs/*.yaml", "specs/abstract/*.yaml",
+                                                            "specs/learn/*.yaml", "plans/*.yaml", "data/worlds/*.yaml")
+                   for p in ROOT.glob(pattern))
+    assert len(files) >= 15
+    res = runner.invoke(app, ["spec", "validate", *files])
+    assert res.exit_code == 0, res.output
+
+
+def test_spec_validate_schema_violation_names_line(tmp_path: Path) -> None:
+    spec = tmp_path / "s.yaml"
+    spec.write_text("automata:\n  - automaton: a\n    invariant: {plan-execution: 42}\n")
+    res = runner.invoke(app, ["spec", "validate", str(spec)])
+    assert res.exit_code == 2
+    assert f"{spec}:3" in res.output and "schema" in res.output
+
+
+def test_spec_show_mermaid() -> None:
+    res = runner.invoke(app, ["spec", "show", "specs/place.yaml", "--format", "mermaid"])
+    assert res.exit_code == 0
+    assert "place" in res.output and "grip" in res.output and "release" in res.output
+
+
+def test_world_show_writes_png(tmp_path: Path) -> None:
+    out = tmp_path / "map.png"
+    res = runner.invoke(app, ["world", "show", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert out.read_bytes()[:4] == b"\x89PNG"
