@@ -188,15 +188,19 @@ def figure7(
     json_out: JsonOpt = False,
 ) -> None:
     """Reproduce Figure 7: natural against artificial experience against the programmed function."""
-    from roll_cli.cli.render import console
+    from roll_cli.cli.render import console, progress_bar
     from roll_cli.stages.experiment import figure7 as stage
 
     try:
         seed_list = [int(s) for s in seeds.split(",") if s.strip()]
     except ValueError:
         raise SpecError(f"--seeds must be comma-separated integers, got {seeds!r}") from None
-    result = stage(seed_list, iterations=iterations, switch_at=switch_at, out=out, jobs=jobs,
-                   artificial=artificial, progress=not json_out)
+    if not seed_list:
+        raise SpecError("--seeds names no seed")
+    with progress_bar(f"figure 7 ({len(seed_list)} seed(s))", iterations * len(set(seed_list)),
+                      enabled=not json_out) as advance:
+        result = stage(seed_list, iterations=iterations, switch_at=switch_at, out=out, jobs=jobs,
+                       artificial=artificial, on_iteration=lambda s, i: advance(1, f"seed {s}, iteration {i}"))
     if json_out:
         print_json(result.to_json())
     else:

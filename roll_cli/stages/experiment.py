@@ -146,40 +146,44 @@ def _worker(seed: int, kwargs: dict[str, Any], queue: Any) -> list[Row]:
 
 
 def figure7(seeds: Sequence[int], *, iterations: int = 30, switch_at: int = 15, out: Path = Path("data/results/figure7"),
-            jobs: int = 2, artificial: int = 30, progress: bool = True) -> Figure7Result:
+            jobs: int = 2, artificial: int = 30,
+            on_iteration: Callable[[int, int], None] | None = None) -> Figure7Result:
     """Run the protocol for every seed and write ``figure7.csv``, ``figure7.png`` and
     ``report.md`` to ``out``.
 
     With ``jobs`` > 1, seeds run in parallel processes; with one seed, the artificial
     collection of each iteration runs in a second process beside the natural one (two
-    collectors on one store).
+    collectors on one store). ``on_iteration(seed, iteration)`` is called after each
+    iteration (for progress display).
     """
-    from roll_cli.cli.render import progress_bar  # rendering only; no stage logic there
-
+    tick = on_iteration or (lambda s, i: None)
     seeds = list(dict.fromkeys(seeds))
     out = Path(out)
     t0 = time.perf_counter()
     kwargs = {"iterations": iterations, "switch_at": switch_at, "out": out, "artificial": artificial}
     rows: list[Row] = []
     total = iterations * len(seeds)
-    with progress_bar(f"figure 7 ({len(seeds)} seed(s))", total, enabled=progress) as advance:
-        if jobs > 1 and len(seeds) > 1:
-            ctx = mp.get_context("spawn")
-            with ctx.Manager() as manager:
-                queue = manager.Queue()
-                with ProcessPoolExecutor(min(jobs, len(seeds)), mp_context=ctx) as pool:
-                    futs = [pool.submit(_worker, s, kwargs, queue) for s in seeds]
-                    done = 0
-                    while done < total:
-                        s, i = queue.get()
-                        done += 1
-                        advance(1, f"seed {s}, iteration {i}")
-                    for f in futs:
-                        rows.extend(f.result())
-        else:
-            for s in seeds:
-                rows.extend(run_seed(s, parallel_artificial=jobs > 1,
-                                     on_iteration=lambda s_, i: advance(1, f"seed {s_}, iteration {i}"), **kwargs))
+    if jobs > 1 and len(seeds) > 1:
+        ctx = mp.get_context("spawn")
+        with ctx.Manager() as manager:
+            queue = manager.Queue()
+            with ProcessPoolExecutor(min(jobs, len(seeds)), mp_context=ctx) as pool:
+                futs = [pool.submit(_worker, s, kwargs, queue) for s in seeds]
+                done = 0
+                while done < total:
+                    if any(f.done() and f.exception() is not None for f in futs):
+                        break  # a worker failed: its exception is raised below
+                    try:
+                        s, i = queue.get(timeout=1.0)
+                    except Exception:  # queue.Empty through the manager proxy
+                        continue
+                    done += 1
+                    tick(s, i)
+                for f in futs:
+                    rows.extend(f.result())
+    else:
+        for s in seeds:
+            rows.extend(run_seed(s, parallel_artificial=jobs > 1, on_iteration=tick, **kwargs))
     claims = check_claims(rows, switch_at=switch_at, iterations=iterations)
     wall = time.perf_counter() - t0
     write_csv(rows, out / "figure7.csv")

@@ -1,0 +1,31 @@
+"""``make bench``: every figure, each measured side by side in one run, printed as ratios.
+
+Figures (BENCHMARKS.md holds the latest with this command): CLI start; simulation
+real-time factor and overhead against bare stepping; collection overhead; dispatch cost
+per event; store bulk writes and retrieval on SQLite and PostgreSQL; storage against
+logging everything; the Figure 7 protocol's wall time.
+"""
+
+from __future__ import annotations
+
+import sys
+
+
+def main() -> None:
+    """Run every benchmark in turn."""
+    from benchmarks import dispatch_bench, pipeline_bench, sim_bench, store_bench
+
+    quick = "--quick" in sys.argv
+    print("# roll benchmarks (medians over repetitions, min and max; ratios measured side by side)\n")
+    print("## Simulation", flush=True)
+    sim_bench.main([])
+    print("\n## Dispatch", flush=True)
+    dispatch_bench.main()
+    print("\n## Store", flush=True)
+    store_bench.main()
+    print(flush=True)
+    pipeline_bench.main(figure7=not quick)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,92 @@
+# The default kitchen: 6 m x 5 m, door in the south wall, a table with four chairs in the
+# middle, sink / counter / stove along the north wall, a cupboard on the east wall.
+# Coordinates: metres, x east, y north, origin at the south-west inner corner; yaw radians.
+world:
+  name: kitchen
+  doc: Default kitchen of the Figure 7 experiment.
+  room:
+    size: [6.0, 5.0]
+    wall_thickness: 0.1
+    wall_height: 1.2
+    floor_friction: 0.6
+    door: {wall: south, center: 1.0, width: 1.0}
+  physics:
+    time_step: 0.016666666666666666   # 1/60 s
+    control_dt: 0.1
+    solver_iterations: 10
+    grid_resolution: 0.05
+  robot:
+    urdf: ../robots/b21.urdf
+    start: {x: 4.0, y: 2.0, yaw: 3.14159265}
+    max_speed: 0.6          # m/s, nominal
+    max_accel: 0.5          # m/s^2, nominal (drive_force / robot mass)
+    max_turn_rate: 1.2      # rad/s, nominal
+    turn_accel: 2.0         # rad/s^2, nominal
+    drive_force: 50.0       # N; acceleration limit = drive_force / (robot mass + load)
+    traction: 0.12          # share of weight on the driven wheels; a <= traction * mu * g
+    carry_speed_factor: 0.25  # speed limit divides by (1 + factor * load kg)
+    clearance: 0.04         # m kept between the robot and inflated obstacles
+    slow_distance: 0.5      # m of free space ahead below which the robot slows down
+    goal_tolerance: 0.04
+    yaw_tolerance: 0.04
+    reach: 0.75             # m from the shoulder
+    approach_tolerance: 0.7 # rad between heading and the object's bearing
+    arm_speed: 0.4          # m/s of the gripper
+    arm_base_time: 1.0      # s to open/close the gripper
+    max_single_hand_mass: 2.0
+    camera_fov: 1.6         # rad
+    camera_range: 4.0
+    laser_rays: 9
+    laser_range: 4.0
+  furniture:
+    - {name: table, kind: table, shape: box, size: [1.4, 0.8, 0.75], pose: {x: 2.5, y: 2.0}, color: [0.6, 0.4, 0.2, 1]}
+    - {name: chair-1, kind: chair, shape: box, size: [0.45, 0.45, 0.9], pose: {x: 2.05, y: 1.28}, color: [0.5, 0.3, 0.1, 1]}
+    - {name: chair-2, kind: chair, shape: box, size: [0.45, 0.45, 0.9], pose: {x: 2.95, y: 1.28}, color: [0.5, 0.3, 0.1, 1]}
+    - {name: chair-3, kind: chair, shape: box, size: [0.45, 0.45, 0.9], pose: {x: 2.05, y: 2.72}, color: [0.5, 0.3, 0.1, 1]}
+    - {name: chair-4, kind: chair, shape: box, size: [0.45, 0.45, 0.9], pose: {x: 2.95, y: 2.72}, color: [0.5, 0.3, 0.1, 1]}
+    - {name: sink, kind: sink, shape: box, size: [0.6, 0.6, 0.9], pose: {x: 1.6, y: 4.7}, color: [0.7, 0.7, 0.8, 1]}
+    - {name: counter, kind: counter, shape: box, size: [2.0, 0.6, 0.9], pose: {x: 2.9, y: 4.7}, color: [0.8, 0.8, 0.7, 1]}
+    - {name: stove, kind: stove, shape: box, size: [0.6, 0.6, 0.9], pose: {x: 4.2, y: 4.7}, color: [0.2, 0.2, 0.2, 1]}
+    - {name: cupboard, kind: cupboard, shape: box, size: [0.6, 1.2, 1.0], pose: {x: 5.7, y: 2.5}, color: [0.9, 0.9, 0.9, 1]}
+    - {name: bin, kind: bin, shape: cylinder, size: [0.35, 0.35, 0.6], pose: {x: 5.6, y: 0.4}, color: [0.3, 0.5, 0.3, 1]}
+  places:
+    # where the robot stands to work at a piece of furniture, facing it
+    table: {x: 1.38, y: 2.0, yaw: 0.0}
+    table-east: {x: 3.62, y: 2.0, yaw: 3.14159265}
+    cupboard: {x: 4.98, y: 2.5, yaw: 0.0}
+    counter: {x: 2.9, y: 3.98, yaw: 1.5707963}
+    stove: {x: 4.2, y: 3.98, yaw: 1.5707963}
+    sink: {x: 1.6, y: 3.98, yaw: 1.5707963}
+    door: {x: 1.75, y: 0.5, yaw: -1.5707963}
+  objects:
+    - {name: plate-1, type: plate, shape: cylinder, mass: 0.4, size: [0.22, 0.22, 0.02], at: cupboard, offset: [-0.12, -0.3]}
+    - {name: plate-2, type: plate, shape: cylinder, mass: 0.4, size: [0.22, 0.22, 0.02], at: cupboard, offset: [-0.12, 0.3]}
+    - {name: pasta, type: pasta, shape: box, mass: 0.5, size: [0.08, 0.18, 0.25], at: cupboard, offset: [-0.15, 0.0]}
+    - {name: cup-1, type: cup, shape: cylinder, mass: 0.25, size: [0.08, 0.08, 0.1], at: counter, offset: [-0.25, -0.15]}
+    - {name: cup-2, type: cup, shape: cylinder, mass: 0.25, size: [0.08, 0.08, 0.1], at: counter, offset: [0.25, -0.15]}
+    - {name: fork-1, type: cutlery, shape: box, mass: 0.05, size: [0.02, 0.18, 0.015], at: counter, offset: [-0.05, -0.15]}
+    - {name: knife-1, type: cutlery, shape: box, mass: 0.06, size: [0.02, 0.2, 0.015], at: counter, offset: [0.05, -0.15]}
+    - {name: pot, type: pot, shape: cylinder, mass: 2.8, size: [0.28, 0.28, 0.18], at: stove, offset: [0.0, -0.12]}
+    - {name: colander, type: colander, shape: cylinder, mass: 0.6, size: [0.22, 0.22, 0.1], at: sink, offset: [0.0, -0.12]}
+  zones:
+    - {name: sink-tiles, rect: [1.0, 3.6, 2.3, 4.4], friction: 0.35, drying_time: 90}
+    - {name: floor-a, rect: [0.2, 2.4, 1.6, 3.6], friction: 0.6, drying_time: 60}
+    - {name: floor-b, rect: [3.4, 2.9, 4.8, 4.3], friction: 0.6, drying_time: 60}
+    - {name: floor-c, rect: [3.6, 0.2, 5.0, 1.4], friction: 0.6, drying_time: 60}
+  person:
+    radius: 0.25
+    speed: 1.1
+    outside: {x: 1.0, y: -1.2}
+    door: {x: 1.0, y: 0.45}
+    spots:
+      - {x: 0.7, y: 3.2}
+      - {x: 0.9, y: 1.4}
+      - {x: 4.4, y: 0.75}
+    absent: [25.0, 70.0]
+    present: [6.0, 18.0]
+  noise:
+    placement: 0.015        # m, std of object placement jitter
+    actuation: 0.03         # relative std of executed vs commanded velocity
+    perception_miss: 0.05   # probability a visible object is missed
+    perception_pose: 0.005  # m, std of perceived object positions
+    wet_slip: 0.15          # extra relative velocity noise on a fully wet floor

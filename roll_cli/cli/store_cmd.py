@@ -1,0 +1,213 @@
+"""``roll store``: create, migrate, inspect, export and prune the experience store.
+
+Only :mod:`roll_cli.stages.store_admin` is called; it (and SQLAlchemy) is imported inside
+the commands so ``roll --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+import typer
+
+from roll_cli.cli.common import print_json, store_url, user_errors
+
+store_app = typer.Typer(
+    help="Inspect, export, prune and migrate the experience store (SQLite file or PostgreSQL URL).",
+    no_args_is_help=True,
+)
+
+StoreOpt = Annotated[str | None, typer.Option("--store", help="SQLAlchemy URL or SQLite path "
+                                              "[env ROLL_STORE; default data/roll.db]")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as JSON.")]
+
+_STYLE = {"succeeded": "green", "failed": "red", "cancelled": "yellow", "running": "cyan", "error": "red"}
+
+
+def _console() -> Any:
+    from rich.console import Console
+
+    return Console(highlight=False)
+
+
+def _status(s: Any, incomplete: bool = False) -> str:
+    text = str(s)
+    if incomplete:
+        return "[bold yellow]incomplete[/]"
+    return f"[{_STYLE.get(text, 'white')}]{text}[/]"
+
+
+def _ts(v: Any) -> str:
+    return v.strftime("%Y-%m-%d %H:%M:%S") if v is not None else "—"
+
+
+@store_app.command("init")
+@user_errors
+def init_cmd(store: StoreOpt = None, json_out: JsonOpt = False) -> None:
+    """Create the store (all migrations); an existing store is only checked."""
+    from roll_cli.stages import store_admin
+
+    res = store_admin.init_store(store_url(store))
+    if json_out:
+        print_json(res)
+        return
+    verb = "created" if res["created"] else "already initialized"
+    _console().print(f"store {res['store']} ({res['backend']}) {verb}, schema revision {res['revision']}")
+
+
+@store_app.command("upgrade")
+@user_errors
+def upgrade_cmd(store: StoreOpt = None, json_out: JsonOpt = False) -> None:
+    """Upgrade the store's schema to this roll's (a new store is created)."""
+    from roll_cli.stages import store_admin
+
+    res = store_admin.upgrade_store(store_url(store))
+    if json_out:
+        print_json(res)
+        return
+    if res["before"] == res["after"]:
+        _console().print(f"store {res['store']} is up to date (schema revision {res['after']})")
+    else:
+        _console().print(f"store {res['store']} upgraded from {res['before'] or 'empty'} to {res['after']}")
+
+
+@store_app.command("runs")
+@user_errors
+def runs_cmd(store: StoreOpt = None,
+             limit: Annotated[int | None, typer.Option("--limit", "-n", help="Show only the newest N runs.")] = None,
+             json_out: JsonOpt = False) -> None:
+    """List runs, newest first; cut-off runs show as incomplete."""
+    from rich.table import Table
+
+    from roll_cli.stages import store_admin
+
+    rows = store_admin.list_runs(store_url(store), limit=limit)
+    if json_out:
+        print_json([r.to_json() for r in rows])
+        return
+    t = Table(title=f"runs ({len(rows)})")
+    for c in ("id", "plan", "world", "seed", "status", "started (UTC)", "ended (UTC)", "sim s", "experiences"):
+        t.add_column(c, justify="right" if c in ("id", "seed", "sim s", "experiences") else "left")
+    for r in rows:
+        t.add_row(str(r.id), r.plan, r.world, str(r.seed), _status(r.status, r.incomplete), _ts(r.wall_start),
+                  _ts(r.wall_end), f"{r.sim_time:.1f}" if r.sim_time is not None else "—", str(r.n_experiences))
+    _console().print(t)
+
+
+@store_app.command("show")
+@user_errors
+def show_cmd(ref: Annotated[str, typer.Argument(metavar="RUN_OR_EXPERIENCE",
+                                                help="run:12, exp:40, or a bare run id")],
+             store: StoreOpt = None, json_out: JsonOpt = False) -> None:
+    """Show a run (metadata, task tree, experiences) or one experience with its children."""
+    from rich.table import Table
+    from rich.tree import Tree
+
+    from roll_cli.stages import store_admin
+
+    shown = store_admin.show(store_url(store), ref)
+    if json_out:
+        print_json(shown.to_json())
+        return
+    con = _console()
+    if shown.kind == "run":
+        r = shown.run
+        t = Table(title=f"run {r.id}", show_header=False)
+        t.add_column("key", style="bold")
+        t.add_column("value")
+        for k, v in (("plan", r.plan), ("plan file", r.plan_file or "—"), ("world", r.world), ("seed", r.seed),
+                     ("args", r.args), ("status", _status(r.status, r.incomplete)),
+                     ("failure", f"{r.failure_class or ''} {r.failure_message or ''}".strip() or "—"),
+                     ("started (UTC)", _ts(r.wall_start)), ("ended (UTC)", _ts(r.wall_end)),
+                     ("sim time", f"{r.sim_time:.2f} s" if r.sim_time is not None else "—"),
+                     ("roll", r.roll_version), ("host", r.host or "—")):
+            t.add_row(k, str(v))
+        for a, n in shown.experience_counts:
+            t.add_row(f"experiences {a}", str(n))
+        con.print(t)
+        if shown.tasks:
+            nodes: dict[int | None, Any] = {None: Tree(f"task tree of run {r.id}")}
+            for task in shown.tasks:
+                dur = f"{task.t_end - task.t_begin:.2f} s" if task.t_end is not None else "—"
+                fail = f" [red]{task.failure_class}[/]" if task.failure_class else ""
+                parent = nodes.get(task.parent_id, nodes[None])
+                nodes[task.id] = parent.add(f"[dim]{task.kind}[/] [bold]{task.name}[/]  {dur}  "
+                                            f"{_status(task.status)}{fail}")
+            con.print(nodes[None])
+        return
+    e = shown.experience
+
+    def label(x: Any) -> str:
+        dur = f"{x.duration:.2f} s" if x.duration is not None else "cut off"
+        return f"[bold]{x.automaton}[/] #{x.id} (run {x.run_id}, occurrence {x.occurrence})  {dur}  {_status(x.outcome)}"
+
+    def add(node: Any, x: Any) -> None:
+        for d in x.data:
+            seq = f"[{d.seq}]" if str(d.event) == "interval" else ""
+            node.add(f"[cyan]{d.name}@{d.event}{seq}[/] t={d.t:.2f}: {d.value!r}")
+        for c in x.children:
+            add(node.add(label(c)), c)
+
+    root = Tree(label(e))
+    add(root, e)
+    con.print(root)
+
+
+@store_app.command("stats")
+@user_errors
+def stats_cmd(store: StoreOpt = None, json_out: JsonOpt = False) -> None:
+    """Counts of runs, experiences per automaton, data values, models."""
+    from rich.table import Table
+
+    from roll_cli.stages import store_admin
+
+    st = store_admin.store_stats(store_url(store))
+    if json_out:
+        print_json(st.to_json())
+        return
+    t = Table(title=f"store {st.url} ({st.backend}, schema {st.revision})", show_header=False)
+    t.add_column("what", style="bold")
+    t.add_column("count", justify="right")
+    for k in ("runs", "runs_incomplete", "experiences", "data_values", "specs", "abstract_rows", "models",
+              "evaluations"):
+        t.add_row(k.replace("_", " "), str(getattr(st, k)))
+    for a, n in st.by_automaton.items():
+        t.add_row(f"  {a}", str(n))
+    _console().print(t)
+
+
+@store_app.command("export")
+@user_errors
+def export_cmd(automaton: Annotated[str, typer.Option("--automaton", "-a", help="The automaton's path, e.g. place/grip.")],
+               fmt: Annotated[str, typer.Option("--format", "-f", help="csv, jsonl or parquet (needs pyarrow).")] = "csv",
+               out: Annotated[str | None, typer.Option("--out", "-o", help="Output file [default: stdout].")] = None,
+               spec_hash: Annotated[str | None, typer.Option("--spec-hash", help="Spec version [default: newest].")] = None,
+               store: StoreOpt = None) -> None:
+    """Export one row per activation of an automaton (columns datum@event)."""
+    import sys
+
+    from roll_cli.stages import store_admin
+
+    res = store_admin.export(store_url(store), automaton, fmt, out, spec_hash=spec_hash, stdout=sys.stdout)
+    if res["out"] is not None:
+        from rich.console import Console
+
+        Console(stderr=True, highlight=False).print(f"wrote {res['rows']} rows x {len(res['columns'])} columns "
+                                                    f"to {res['out']}")
+
+
+@store_app.command("prune")
+@user_errors
+def prune_cmd(older_than: Annotated[str | None, typer.Option("--older-than", help="e.g. 7d, 12h, 30m.")] = None,
+              keep_last: Annotated[int | None, typer.Option("--keep-last", help="Keep the newest N activations.")] = None,
+              automaton: Annotated[str | None, typer.Option("--automaton", "-a",
+                                                            help="Only this automaton [default: root activations of all].")] = None,
+              store: StoreOpt = None, json_out: JsonOpt = False) -> None:
+    """Remove old activations with their children and data (one transaction)."""
+    from roll_cli.stages import store_admin
+
+    n = store_admin.prune(store_url(store), older_than=older_than, keep_last=keep_last, automaton=automaton)
+    if json_out:
+        print_json({"removed": n})
+        return
+    _console().print(f"removed {n} experiences")

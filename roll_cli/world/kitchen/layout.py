@@ -1,0 +1,318 @@
+"""World layouts: YAML -> JSON Schema -> frozen dataclasses (no pybullet here)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from roll_cli.core.errors import SpecError
+from roll_cli.core.geometry import Pose
+from roll_cli.spec.loader import line_of, load_yaml
+from roll_cli.spec.schemas import validate
+
+#: The repository root (for resolving data/ paths when not run from it).
+REPO_ROOT = Path(__file__).resolve().parents[3]
+#: The default world file, relative to the current directory or the repository root.
+DEFAULT_WORLD = Path("data/worlds/kitchen.yaml")
+
+
+@dataclass(frozen=True, slots=True)
+class Door:
+    """A gap in one wall."""
+
+    wall: str
+    center: float
+    width: float
+
+
+@dataclass(frozen=True, slots=True)
+class Room:
+    """The rectangular room [0, w] x [0, h] with walls outside it."""
+
+    width: float
+    depth: float
+    wall_thickness: float = 0.1
+    wall_height: float = 1.2
+    floor_friction: float = 0.6
+    door: Door | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Physics:
+    """Simulation parameters."""
+
+    time_step: float = 1.0 / 60.0
+    control_dt: float = 0.1
+    solver_iterations: int = 10
+    grid_resolution: float = 0.05
+
+
+@dataclass(frozen=True, slots=True)
+class RobotSpec:
+    """The robot's description: URDF plus nominal drive, arm and sensor parameters."""
+
+    urdf: Path
+    start: Pose
+    max_speed: float = 0.6
+    max_accel: float = 0.5
+    max_turn_rate: float = 1.2
+    turn_accel: float = 2.0
+    drive_force: float = 50.0
+    traction: float = 0.12
+    carry_speed_factor: float = 0.25
+    clearance: float = 0.04
+    slow_distance: float = 0.5
+    goal_tolerance: float = 0.04
+    yaw_tolerance: float = 0.04
+    reach: float = 0.75
+    approach_tolerance: float = 0.7
+    arm_speed: float = 0.4
+    arm_base_time: float = 1.0
+    max_single_hand_mass: float = 2.0
+    camera_fov: float = 1.6
+    camera_range: float = 4.0
+    laser_rays: int = 9
+    laser_range: float = 4.0
+
+
+@dataclass(frozen=True, slots=True)
+class Furniture:
+    """A fixed piece of furniture: a box (size = x, y, z extents) or a cylinder
+    (size = diameter, diameter, height), standing on the floor."""
+
+    name: str
+    kind: str
+    shape: str
+    size: tuple[float, float, float]
+    pose: Pose
+    color: tuple[float, float, float, float] = (0.6, 0.6, 0.6, 1.0)
+
+    @property
+    def top(self) -> float:
+        """Height of the top surface."""
+        return self.size[2]
+
+    def contains_xy(self, x: float, y: float, margin: float = 0.0) -> bool:
+        """Whether the floor point (x, y) lies under this furniture (grown by ``margin``)."""
+        dx, dy = x - self.pose.x, y - self.pose.y
+        if self.shape == "cylinder":
+            return math.hypot(dx, dy) <= self.size[0] / 2 + margin
+        c, s = math.cos(-self.pose.yaw), math.sin(-self.pose.yaw)
+        lx, ly = c * dx - s * dy, s * dx + c * dy
+        return abs(lx) <= self.size[0] / 2 + margin and abs(ly) <= self.size[1] / 2 + margin
+
+
+@dataclass(frozen=True, slots=True)
+class ObjectSpec:
+    """A movable object standing on a piece of furniture at an offset (furniture frame)."""
+
+    name: str
+    type: str
+    shape: str
+    mass: float
+    size: tuple[float, float, float]
+    on: str
+    offset: tuple[float, float] = (0.0, 0.0)
+    color: tuple[float, float, float, float] = (0.2, 0.4, 0.9, 1.0)
+
+
+@dataclass(frozen=True, slots=True)
+class Zone:
+    """A floor zone [x0, x1] x [y0, y1] with its own friction; wiping makes it wet."""
+
+    name: str
+    rect: tuple[float, float, float, float]
+    friction: float = 0.6
+    drying_time: float = 60.0
+
+    def contains(self, x: float, y: float) -> bool:
+        """Whether (x, y) is in the zone."""
+        x0, y0, x1, y1 = self.rect
+        return x0 <= x <= x1 and y0 <= y <= y1
+
+    @property
+    def center(self) -> tuple[float, float]:
+        """Centre of the zone."""
+        x0, y0, x1, y1 = self.rect
+        return (x0 + x1) / 2, (y0 + y1) / 2
+
+    @property
+    def area(self) -> float:
+        """Area in m^2."""
+        x0, y0, x1, y1 = self.rect
+        return (x1 - x0) * (y1 - y0)
+
+
+@dataclass(frozen=True, slots=True)
+class PersonSpec:
+    """The simulated person: walks from outside through the door to a spot and back."""
+
+    outside: Pose
+    door: Pose
+    spots: tuple[Pose, ...]
+    radius: float = 0.25
+    speed: float = 1.1
+    absent: tuple[float, float] = (25.0, 70.0)
+    present: tuple[float, float] = (6.0, 18.0)
+    enabled: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class Noise:
+    """Seeded variation between runs."""
+
+    placement: float = 0.015
+    actuation: float = 0.03
+    perception_miss: float = 0.05
+    perception_pose: float = 0.005
+    wet_slip: float = 0.15
+
+
+@dataclass(frozen=True, slots=True)
+class Layout:
+    """A whole world layout."""
+
+    name: str
+    file: str
+    room: Room
+    physics: Physics
+    robot: RobotSpec
+    furniture: tuple[Furniture, ...]
+    places: dict[str, Pose]
+    objects: tuple[ObjectSpec, ...] = ()
+    zones: tuple[Zone, ...] = ()
+    person: PersonSpec | None = None
+    noise: Noise = field(default_factory=Noise)
+
+    def furniture_named(self, name: str) -> Furniture:
+        """The furniture called ``name``."""
+        for f in self.furniture:
+            if f.name == name:
+                return f
+        raise KeyError(name)
+
+
+def _pose(d: Any) -> Pose:
+    return Pose(float(d["x"]), float(d["y"]), float(d.get("z", 0.0)), float(d.get("yaw", 0.0)))
+
+
+def _pick(d: Any, keys: tuple[str, ...]) -> dict[str, Any]:
+    return {k: d[k] for k in keys if k in d}
+
+
+def resolve_world_path(path: str | Path | None) -> Path:
+    """Find a world file: as given (or the default), relative to the current directory,
+    then to the repository root."""
+    p = Path(path) if path is not None else DEFAULT_WORLD
+    if p.is_absolute() or p.exists():
+        return p
+    alt = REPO_ROOT / p
+    return alt if alt.exists() else p
+
+
+def load_layout(path: str | Path | None = None) -> Layout:
+    """Load, validate and cross-check a world layout file.
+
+    Raises:
+        SpecError: malformed YAML, schema violations, unknown or duplicate names, objects
+            on unknown furniture, places inside furniture, missing robot description.
+    """
+    p = resolve_world_path(path)
+    file = str(p)
+    doc = load_yaml(p)
+    validate(doc, "world", file)
+    w = doc["world"]
+
+    def err(msg: str, where: list[Any]) -> SpecError:
+        return SpecError(msg, file=file, line=line_of(doc, ["world", *where]))
+
+    r = w["room"]
+    door = None
+    if "door" in r:
+        dd = r["door"]
+        door = Door(dd["wall"], float(dd["center"]), float(dd["width"]))
+    room = Room(float(r["size"][0]), float(r["size"][1]), door=door,
+                **{k: float(v) for k, v in _pick(r, ("wall_thickness", "wall_height", "floor_friction")).items()})
+    physics = Physics(**_pick(w.get("physics", {}), ("time_step", "control_dt", "solver_iterations",
+                                                     "grid_resolution")))
+    if physics.control_dt < physics.time_step:
+        raise err("physics.control_dt must be at least physics.time_step", ["physics", "control_dt"])
+
+    rb = w["robot"]
+    urdf = Path(rb["urdf"])
+    if not urdf.is_absolute():
+        cand = [p.parent / urdf, Path.cwd() / urdf, REPO_ROOT / urdf]
+        urdf = next((c for c in cand if c.exists()), cand[0])
+    if not urdf.exists():
+        raise err(f"robot description {rb['urdf']!r} not found (looked for {urdf})", ["robot", "urdf"])
+    params = {k: v for k, v in rb.items() if k not in ("urdf", "start")}
+    robot = RobotSpec(urdf=urdf.resolve(), start=_pose(rb["start"]), **params)
+
+    names: dict[str, list[Any]] = {}
+    furniture = []
+    for i, f in enumerate(w["furniture"]):
+        if f["name"] in names:
+            raise err(f"duplicate name {f['name']!r}", ["furniture", i, "name"])
+        names[f["name"]] = ["furniture", i]
+        size = tuple(float(v) for v in f["size"])
+        if f["shape"] == "cylinder":
+            size = (size[0], size[0], size[2])
+        furniture.append(Furniture(f["name"], f.get("kind", f["name"]), f["shape"], size,  # type: ignore[arg-type]
+                                   _pose(f["pose"]), tuple(f.get("color", (0.6, 0.6, 0.6, 1.0)))))  # type: ignore[arg-type]
+    fur_by_name = {f.name: f for f in furniture}
+
+    objects = []
+    for i, o in enumerate(w.get("objects", [])):
+        if o["name"] in names:
+            raise err(f"duplicate name {o['name']!r}", ["objects", i, "name"])
+        names[o["name"]] = ["objects", i]
+        if o["at"] not in fur_by_name:
+            raise err(f"object {o['name']!r} is on unknown furniture {o['at']!r} "
+                      f"(known: {', '.join(sorted(fur_by_name))})", ["objects", i, "at"])
+        fur = fur_by_name[o["at"]]
+        off = tuple(float(v) for v in o.get("offset", (0.0, 0.0)))
+        size = tuple(float(v) for v in o["size"])
+        if abs(off[0]) > fur.size[0] / 2 or abs(off[1]) > fur.size[1] / 2:
+            raise err(f"object {o['name']!r} offset {list(off)} is off the top of {fur.name!r}",
+                      ["objects", i, "offset"])
+        objects.append(ObjectSpec(o["name"], o["type"], o.get("shape", "box"), float(o["mass"]),
+                                  size, o["at"], off,  # type: ignore[arg-type]
+                                  tuple(o.get("color", (0.2, 0.4, 0.9, 1.0)))))  # type: ignore[arg-type]
+
+    places: dict[str, Pose] = {}
+    for name, pd in w["places"].items():
+        pose = _pose(pd)
+        if not (0.0 < pose.x < room.width and 0.0 < pose.y < room.depth):
+            raise err(f"place {name!r} is outside the room", ["places", name])
+        for f in furniture:
+            if f.contains_xy(pose.x, pose.y, 0.0):
+                raise err(f"place {name!r} is inside furniture {f.name!r}", ["places", name])
+        places[name] = pose
+
+    zones = []
+    for i, z in enumerate(w.get("zones", [])):
+        if z["name"] in names or z["name"] in places:
+            raise err(f"duplicate name {z['name']!r}", ["zones", i, "name"])
+        names[z["name"]] = ["zones", i]
+        x0, y0, x1, y1 = (float(v) for v in z["rect"])
+        if x1 <= x0 or y1 <= y0:
+            raise err("zone rect must be [x0, y0, x1, y1] with x1 > x0 and y1 > y0", ["zones", i, "rect"])
+        zones.append(Zone(z["name"], (x0, y0, x1, y1), float(z.get("friction", room.floor_friction)),
+                          float(z.get("drying_time", 60.0))))
+
+    person = None
+    if "person" in w:
+        pd = w["person"]
+        person = PersonSpec(_pose(pd["outside"]), _pose(pd["door"]), tuple(_pose(s) for s in pd["spots"]),
+                            **{k: (tuple(v) if isinstance(v, list) else v)
+                               for k, v in _pick(pd, ("radius", "speed", "absent", "present", "enabled")).items()})
+        for key in ("absent", "present"):
+            lo, hi = getattr(person, key)
+            if hi < lo:
+                raise err(f"person.{key} must be [min, max] with min <= max", ["person", key])
+    noise = Noise(**_pick(w.get("noise", {}), ("placement", "actuation", "perception_miss", "perception_pose",
+                                                "wet_slip")))
+    return Layout(w["name"], file, room, physics, robot, tuple(furniture), places, tuple(objects),
+                  tuple(zones), person, noise)
