@@ -87,7 +87,26 @@ def world_map(world_file: str | None, out: str | Path, *, run_id: int | None = N
 
         store = open_store(store_url, create=False)
         try:
-            path_xy = store.robot_path(run_id)
+            path_xy = navigation_path(store, run_id, layout)
         finally:
             store.close()
     return render_map(layout, Path(out), path_xy=path_xy)
+
+
+def navigation_path(store: Any, run_id: int, layout: Any) -> list[tuple[float, float]]:
+    """The robot's way through a stored run: its start, then the pose each ``navigate``
+    task ended at, in order. (The store keeps task trees and experiences, not a pose
+    trace, so the map draws straight segments between navigation end points.)"""
+    from roll_cli.core.enums import TaskKind
+    from roll_cli.expr.stdlib import as_pose
+
+    start = layout.robot.start
+    pts = [(start.x, start.y)]
+    for t in store.tasks(run_id):
+        if t.kind is TaskKind.PRIMITIVE and t.name == "navigate" and t.result is not None:
+            try:
+                p = as_pose(t.result)
+            except Exception:  # a result that is no pose (a failed navigation)
+                continue
+            pts.append((p.x, p.y))
+    return pts

@@ -11,17 +11,18 @@ import random
 from collections.abc import Callable, Mapping
 from typing import Any
 
-import pybullet as pb
-
 from roll_cli.core.enums import ActionStatus, FailureClass
 from roll_cli.core.errors import EvaluationError
 from roll_cli.core.geometry import Pose, wrap_angle
 from roll_cli.expr.compiler import Function
 from roll_cli.expr.stdlib import as_pose
 from roll_cli.world.base import PrimitiveSpec
+from roll_cli.world.kitchen._pybullet import import_pybullet
 from roll_cli.world.kitchen.actions import KitchenAction, Navigate, Timed
 from roll_cli.world.kitchen.grid import OccupancyGrid
 from roll_cli.world.kitchen.layout import Layout, ObjectSpec
+
+pb = import_pybullet()
 
 G = 9.81
 #: Hold positions of the hands in the base frame (base origin is 0.55 m above the floor).
