@@ -1,0 +1,160 @@
+"""The store's tables (SQLAlchemy Core), as at the head migration.
+
+A small, generic schema: no table per automaton or action, and values carry their kind
+explicitly (:func:`roll_cli.core.values.encode_value`). The migrations in
+``migrations/versions`` create exactly this; ``tests/store/test_migrations.py`` checks
+that they agree.
+"""
+
+from __future__ import annotations
+
+import sqlalchemy as sa
+
+from roll_cli.store.types import Id, JSONText, UTCDateTime
+
+metadata = sa.MetaData()
+
+runs = sa.Table(
+    "runs",
+    metadata,
+    sa.Column("id", Id, primary_key=True),
+    sa.Column("plan", sa.String, nullable=False),
+    sa.Column("plan_file", sa.String),
+    sa.Column("world", sa.String, nullable=False),
+    sa.Column("seed", sa.BigInteger, nullable=False),
+    sa.Column("args", JSONText),
+    sa.Column("roll_version", sa.String, nullable=False),
+    sa.Column("wall_start", UTCDateTime, nullable=False),
+    sa.Column("wall_end", UTCDateTime),
+    sa.Column("sim_time", sa.Float),
+    sa.Column("ticks", sa.BigInteger),
+    sa.Column("status", sa.String(16), nullable=False),
+    sa.Column("failure_class", sa.String),
+    sa.Column("failure_message", sa.Text),
+    sa.Column("result", JSONText),
+    sa.Column("listener_errors", JSONText),
+    sa.Column("host", sa.String),  # 0002
+    sqlite_autoincrement=True,
+)
+
+tasks = sa.Table(
+    "tasks",
+    metadata,
+    sa.Column("run_id", Id, sa.ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True),
+    sa.Column("task_id", sa.BigInteger, primary_key=True, autoincrement=False),
+    sa.Column("parent_id", sa.BigInteger),
+    sa.Column("path", sa.Text, nullable=False),
+    sa.Column("kind", sa.String(32), nullable=False),
+    sa.Column("name", sa.String, nullable=False),
+    sa.Column("label", sa.String),
+    sa.Column("args", JSONText),
+    sa.Column("status", sa.String(16), nullable=False),
+    sa.Column("failure_class", sa.String),
+    sa.Column("failure_message", sa.Text),
+    sa.Column("t_begin", sa.Float, nullable=False),
+    sa.Column("t_end", sa.Float),
+    sa.Column("result", JSONText),
+)
+
+specs = sa.Table(
+    "specs",
+    metadata,
+    sa.Column("id", Id, primary_key=True),
+    sa.Column("kind", sa.String(32), nullable=False),
+    sa.Column("name", sa.String, nullable=False),
+    sa.Column("content_hash", sa.String(128), nullable=False),
+    sa.Column("text", sa.Text, nullable=False),
+    sa.Column("created_at", UTCDateTime, nullable=False),
+    sa.UniqueConstraint("kind", "name", "content_hash", name="uq_specs_kind_name_hash"),
+    sa.Index("ix_specs_hash", "content_hash"),
+    sqlite_autoincrement=True,
+)
+
+experiences = sa.Table(
+    "experiences",
+    metadata,
+    sa.Column("id", Id, primary_key=True),
+    sa.Column("run_id", Id, sa.ForeignKey("runs.id", ondelete="CASCADE"), nullable=False),
+    sa.Column("spec_id", Id, sa.ForeignKey("specs.id"), nullable=False),
+    sa.Column("automaton", sa.String, nullable=False),
+    sa.Column("parent_id", Id, sa.ForeignKey("experiences.id", ondelete="CASCADE")),
+    sa.Column("occurrence", sa.Integer, nullable=False),
+    sa.Column("task_id", sa.BigInteger),
+    sa.Column("t_begin", sa.Float, nullable=False),
+    sa.Column("t_end", sa.Float),
+    sa.Column("duration", sa.Float),  # 0002, backfilled
+    sa.Column("outcome", sa.String(16), nullable=False),
+    sa.Column("failure_class", sa.String),
+    sa.Column("collected_at", UTCDateTime, nullable=False),
+    sa.Index("ix_experiences_automaton_spec", "automaton", "spec_id", "id"),
+    sa.Index("ix_experiences_parent", "parent_id"),
+    sa.Index("ix_experiences_run", "run_id"),
+    sa.Index("ix_experiences_collected", "collected_at"),  # 0002
+    sqlite_autoincrement=True,
+)
+
+data_values = sa.Table(
+    "data_values",
+    metadata,
+    sa.Column("id", Id, primary_key=True),
+    sa.Column("experience_id", Id, sa.ForeignKey("experiences.id", ondelete="CASCADE"), nullable=False),
+    sa.Column("name", sa.String, nullable=False),
+    sa.Column("event", sa.String(16), nullable=False),
+    sa.Column("seq", sa.Integer, nullable=False),
+    sa.Column("t", sa.Float, nullable=False),
+    sa.Column("kind", sa.String(8), nullable=False),
+    sa.Column("num", sa.Float),
+    sa.Column("text", sa.Text),
+    sa.Index("ix_data_values_experience", "experience_id"),
+)
+
+abstract_rows = sa.Table(
+    "abstract_rows",
+    metadata,
+    sa.Column("id", Id, primary_key=True),
+    sa.Column("abstraction", sa.String, nullable=False),
+    sa.Column("content_hash", sa.String(128), nullable=False),
+    sa.Column("source_id", sa.BigInteger, nullable=False),
+    sa.Column("seq", sa.Integer, nullable=False),
+    sa.Column("features", JSONText, nullable=False),
+    sa.Column("collected_at", UTCDateTime, nullable=False),
+    sa.UniqueConstraint("abstraction", "content_hash", "source_id", "seq", name="uq_abstract_rows_source"),
+)
+
+abstract_state = sa.Table(
+    "abstract_state",
+    metadata,
+    sa.Column("abstraction", sa.String, primary_key=True),
+    sa.Column("content_hash", sa.String(128), primary_key=True),
+    sa.Column("watermark", sa.BigInteger, nullable=False),
+)
+
+models = sa.Table(
+    "models",
+    metadata,
+    sa.Column("id", Id, primary_key=True),
+    sa.Column("name", sa.String, nullable=False),
+    sa.Column("version", sa.Integer, nullable=False),
+    sa.Column("spec_hash", sa.String(128), nullable=False),
+    sa.Column("blob", sa.LargeBinary, nullable=False),
+    sa.Column("metrics", JSONText),
+    sa.Column("trained_on", JSONText),
+    sa.Column("meta", JSONText),
+    sa.Column("created_at", UTCDateTime, nullable=False),
+    sa.UniqueConstraint("name", "version", name="uq_models_name_version"),
+    sqlite_autoincrement=True,
+)
+
+evaluations = sa.Table(
+    "evaluations",
+    metadata,
+    sa.Column("id", Id, primary_key=True),
+    sa.Column("name", sa.String, nullable=False),
+    sa.Column("run_id", Id, sa.ForeignKey("runs.id", ondelete="SET NULL")),
+    sa.Column("rows", JSONText, nullable=False),
+    sa.Column("created_at", UTCDateTime, nullable=False),
+    sqlite_autoincrement=True,
+)
+
+#: The tables whose presence marks a database as a roll store.
+MARKER_TABLES = frozenset({"runs", "experiences", "data_values", "alembic_version"})
