@@ -12,7 +12,7 @@ from typing import Annotated
 import typer
 
 from roll_cli.cli.common import print_json, store_url, user_errors
-from roll_cli.core.errors import NotBuiltError, SpecError
+from roll_cli.core.errors import SpecError
 
 app = typer.Typer(
     name="roll",
@@ -179,7 +179,7 @@ def evaluate(
 @experiment_app.command("figure7")
 @user_errors
 def figure7(
-    seeds: Annotated[str, typer.Option("--seeds", help="Comma-separated seeds.")] = "1",
+    seeds: Annotated[str, typer.Option("--seeds", help="Comma-separated seeds.")] = "1,2,3",
     iterations: Annotated[int, typer.Option("--iterations", min=1)] = 30,
     switch_at: Annotated[int, typer.Option("--switch-at", min=0, help="Iterations with set-the-table before cook-pasta.")] = 15,
     out: Annotated[Path, typer.Option("--out")] = Path("data/results/figure7"),
@@ -260,18 +260,17 @@ def world_show(
     typer.echo(f"wrote {path}")
 
 
-@app.command()
-@user_errors
-def model() -> None:
-    """Learn a probabilistic hierarchical hybrid automaton (PHHA) from experiences. [not built yet]"""
-    raise NotBuiltError("'roll model' is not built yet (see the PHHA issue).")
+def _mount_behaviour() -> None:
+    """``roll model`` (a sub-app: learn, ``simulate``) and ``roll agenda``; their modules
+    import scipy and the stages only inside the commands."""
+    from roll_cli.cli.agenda_cmd import agenda
+    from roll_cli.cli.model_cmd import model_app
+
+    app.add_typer(model_app, name="model")
+    app.command("agenda")(agenda)
 
 
-@app.command()
-@user_errors
-def agenda() -> None:
-    """List learning problems found in stored runs (the learning agenda). [not built yet]"""
-    raise NotBuiltError("'roll agenda' is not built yet (see the PHHA and agenda issue).")
+_mount_behaviour()
 
 
 def main() -> None:

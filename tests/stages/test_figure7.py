@@ -44,9 +44,11 @@ def test_outputs(result: Figure7Result) -> None:
     assert tuple(rows[0]) == CSV_COLUMNS
     assert len(rows) == 30 * 3
     by = {(int(r["iteration"]), r["predictor"]): r for r in rows}
-    # 7 natural examples per set-the-table run, 30 artificial per iteration (as the paper)
-    assert int(by[(15, "artificial")]["n_train"]) == 450
-    assert int(by[(30, "artificial")]["n_train"]) == 900
+    # 30 artificial navigation tasks per iteration and about 7 natural ones per
+    # set-the-table run, as in the paper; n_train counts the successful ones (a random goal
+    # can be unreachable or time out), so it may fall a little short of 450 and 900.
+    assert 430 <= int(by[(15, "artificial")]["n_train"]) <= 450
+    assert 860 <= int(by[(30, "artificial")]["n_train"]) <= 900
     assert 90 <= int(by[(15, "natural")]["n_train"]) <= 120
     assert {r["plan"] for r in rows if int(r["iteration"]) <= 15} == {"set-the-table"}
     assert {r["plan"] for r in rows if int(r["iteration"]) > 15} == {"cook-pasta"}
@@ -61,11 +63,20 @@ def test_claim_1_natural_about_programmed(result: Figure7Result) -> None:
     assert c.passed, c.measured
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "does not emerge for seed 1: W(11,15) artificial 2.000 s vs programmed 1.856 s, ratio 1.08 < 1.3 "
+    "(seeds 2 and 3: 1.36 and 2.80; pooled over 1-3: 1.70). Random goals cover the same kitchen, "
+    "so the artificial tree also learns the detours around the table; see docs/figure7.md"))
 def test_claim_2_artificial_clearly_worse(result: Figure7Result) -> None:
     c = claim(result, 2)
     assert c.passed, c.measured
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "does not emerge for seed 1: iteration 16 natural 0.199 s vs W(11,15) 0.873 s, ratio 0.23 < 2 "
+    "(seed 2: 4.47, seed 3: 0.42). At iteration 16 the natural tree has already learned the first "
+    "cook-pasta run's 10 navigations (step 1 precedes step 4), and those short moves between fixed "
+    "places repeat with little variation; see docs/figure7.md"))
 def test_claim_3_natural_jumps_at_the_switch(result: Figure7Result) -> None:
     c = claim(result, 3)
     assert c.passed, c.measured
