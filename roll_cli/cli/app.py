@@ -66,12 +66,15 @@ def run(
     json_out: JsonOpt = False,
 ) -> None:
     """Run a plan in the world and record the run and its task tree in the store."""
-    from roll_cli.cli.render import console, task_tree
+    from roll_cli.cli.render import SimProgress, console, err_console, task_tree
     from roll_cli.stages import run as stage
     from roll_cli.stages.session import parse_args_yaml
 
-    result = stage.run(plan, store_url(store), plan_name=plan_name, seed=seed, world_file=world,
-                       args=parse_args_yaml(args), gui=gui, learned_specs=learned or (), record_all=record_all)
+    with err_console.status("starting", spinner="dots") as status:
+        listeners = [] if json_out else [SimProgress(status)]
+        result = stage.run(plan, store_url(store), plan_name=plan_name, seed=seed, world_file=world,
+                           args=parse_args_yaml(args), gui=gui, learned_specs=learned or (), record_all=record_all,
+                           listeners=listeners)
     if json_out:
         print_json(result.to_json())
     else:

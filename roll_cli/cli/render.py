@@ -11,6 +11,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 from rich.tree import Tree
 
+from roll_cli.core.records import RunInfo, TaskBegan, Tick
+from roll_cli.plan.listener import PlanListener
+
 console = Console(highlight=False)
 err_console = Console(stderr=True, highlight=False)
 
@@ -108,3 +111,32 @@ def progress_bar(description: str, total: int | None, *, enabled: bool = True) -
             prog.update(task, advance=n)
 
         yield advance
+
+
+
+class SimProgress(PlanListener):
+    """A plan listener that shows the simulated time of a running plan on stderr.
+
+    It updates a rich status line every ``every`` ticks, so it costs next to nothing on
+    the interpreter's hot path.
+    """
+
+    def __init__(self, status: Any, every: int = 20) -> None:
+        self.status = status
+        self.every = every
+        self.plan = ""
+        self.tasks = 0
+
+    def on_run_begin(self, run: RunInfo) -> None:
+        """Remember the plan's name."""
+        self.plan = run.plan
+        self.tasks = 0
+
+    def on_task_begin(self, event: TaskBegan) -> None:
+        """Count tasks."""
+        self.tasks += 1
+
+    def on_tick(self, event: Tick) -> None:
+        """Update the status line now and then."""
+        if event.index % self.every == 0:
+            self.status.update(f"running [bold]{self.plan}[/]: {event.time:7.1f} simulated s, {self.tasks} tasks")

@@ -1,0 +1,49 @@
+"""``roll agenda``: the learning agenda found in the stored runs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from roll_cli.cli.common import print_json, store_url, user_errors
+
+
+def _s(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
+@user_errors
+def agenda(
+    store: Annotated[str | None, typer.Option("--store", help="SQLAlchemy URL or SQLite path [env ROLL_STORE; default data/roll.db]")] = None,
+    min_count: Annotated[int, typer.Option("--min-count", min=1, help="Fewest tasks in a context (and elsewhere) to test it.")] = 5,
+    alpha: Annotated[float, typer.Option("--alpha", min=0.0, max=1.0, help="Adjusted p-value for a finding.")] = 0.05,
+    correction: Annotated[str, typer.Option("--correction", help="bh (Benjamini-Hochberg) or holm.")] = "bh",
+    plan: Annotated[str | None, typer.Option("--plan", help="Only runs of this plan (name).")] = None,
+    out: Annotated[Path | None, typer.Option("--out", help="Write one experience spec per finding into this directory.")] = None,
+    json_out: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+) -> None:
+    """The learning agenda: tasks that fail more often or take longer in one context, with specs to learn them."""
+    from roll_cli.stages.agenda import agenda as stage
+
+    result = stage(store_url(store), min_count=min_count, alpha=alpha, correction=correction, out=out, plan=plan)
+    if json_out:
+        print_json(result.to_json())
+        return
+    from rich.table import Table
+
+    from roll_cli.cli.render import console
+
+    t = Table(title=f"learning agenda: {len(result.findings)} finding(s) from {result.tests} tests over "
+                    f"{result.tasks} tasks of {result.runs} runs ({result.correction}, alpha {result.alpha})")
+    for c in ("#", "task", "context", "n", "fail here", "fail elsewhere", "median s here (ok)", "elsewhere", "strongest", "adj. p"):
+        t.add_column(c)
+    for f in result.findings:
+        a, b = f.evidence["context"], f.evidence["other_contexts"]
+        t.add_row(str(f.rank), f.task, f.context, str(a["n"]), f"{a['failures']}/{a['n']}", f"{b['failures']}/{b['n']}",
+                  _s(a["median_duration"]), _s(b["median_duration"]), f"{f.evidence['strongest']} ({f.direction})",
+                  f"{f.strength:.2g}")
+    console.print(t)
+    for p in result.written:
+        console.print(f"wrote {p}")
