@@ -31,7 +31,7 @@ def cli_start(reps: int = 15) -> dict[str, Any]:
     return {"roll --help": stat(times["roll"]), "python -c pass": stat(times["python"])}
 
 
-def collection_overhead(reps: int = 5) -> dict[str, Any]:
+def collection_overhead(reps: int = 9) -> dict[str, Any]:
     """The same set-the-table run with all shipped specs attached against none (same
     seed, same store kind, interleaved)."""
     from roll_cli.stages.run import collect
@@ -53,16 +53,18 @@ def collection_overhead(reps: int = 5) -> dict[str, Any]:
 
 
 def _db_bytes(path: Path) -> int:
+    """Bytes of stored records (table and index payloads, from SQLite's dbstat), which,
+    unlike the file size, do not move in whole pages."""
     with sqlite3.connect(path) as c:
         c.execute("PRAGMA wal_checkpoint(TRUNCATE)")
-        c.execute("VACUUM")
-    return path.stat().st_size
+        (n,) = c.execute("SELECT coalesce(sum(payload), 0) FROM dbstat").fetchone()
+    return int(n)
 
 
 def storage_vs_record_all() -> dict[str, Any]:
     """Bytes one set-the-table run adds to a SQLite store: everything logged at every tick
     (``roll run --record-all``) against the navigation-time spec and all shipped specs.
-    Each figure is the store's size after VACUUM minus that of the same run with no spec."""
+    Each figure is the store's record payload minus that of the same run with no spec."""
     from roll_cli.stages.run import collect, run
 
     tmp = Path(tempfile.mkdtemp(prefix="roll-bytes-"))
@@ -103,7 +105,7 @@ def main(figure7: bool = True) -> None:
     print(f"  all specs {c['all specs'].fmt()}\n  no specs  {c['no specs'].fmt()}")
     print(f"  ratio     {c['ratio'].fmt('x')}  floor <= 1.05 -> {'met' if c['ratio'].median <= 1.05 else 'MISSED'}")
     b = storage_vs_record_all()
-    print("## Storage of one set-the-table run (bytes added to a SQLite store after VACUUM)")
+    print("## Storage of one set-the-table run (record payload bytes added to a SQLite store)")
     print(f"  record-all (every fluent every tick): {b['record_all']:>10,d}")
     print(f"  navigation-time spec:                 {b['navigation_time']:>10,d}")
     print(f"  ratio record-all / navigation-time:   {b['ratio']:>10.1f} x")

@@ -8,7 +8,7 @@ Figures:
   else: no controller, no interpreter). Runs are interleaved and repeated; medians with
   min and max are printed.
 
-Run: ``.venv/bin/python benchmarks/sim_bench.py [reps]``.
+Run: ``.venv/bin/python -m benchmarks.sim_bench [reps]``.
 """
 
 from __future__ import annotations
@@ -18,8 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import ratio_stat, stat  # noqa: E402
+from benchmarks.common import ratio_stat, stat
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -26,15 +26,9 @@ def roll(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
 def test_help_lists_the_stage_commands() -> None:
     res = runner.invoke(app, ["--help"])
     assert res.exit_code == 0
-    for cmd in ("run", "collect", "abstract", "learn", "evaluate", "spec", "store", "experiment"):
+    for cmd in ("run", "collect", "abstract", "learn", "evaluate", "spec", "store", "experiment", "model",
+                "agenda"):
         assert cmd in res.output
-
-
-def test_unbuilt_commands_say_so_and_exit_2() -> None:
-    for cmd in ("model", "agenda"):
-        res = runner.invoke(app, [cmd])
-        assert res.exit_code == 2
-        assert "not built yet" in res.output
 
 
 def test_run_json_summary_and_store(tmp_path: Path) -> None:
