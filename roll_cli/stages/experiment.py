@@ -24,7 +24,7 @@ import multiprocessing as mp
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -65,7 +65,7 @@ class Figure7Result:
             "out": str(self.out), "wall_s": round(self.wall_s, 1), "seeds": self.seeds,
             "claims": [{"number": c.number, "claim": c.text, "measured": c.measured, "pass": c.passed}
                        for c in self.claims],
-            "rows": [r.__dict__ for r in self.rows],
+            "rows": [asdict(r) for r in self.rows],
         }
 
     def table(self) -> Any:

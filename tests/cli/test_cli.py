@@ -123,3 +123,16 @@ def test_world_show_writes_png(tmp_path: Path) -> None:
     res = runner.invoke(app, ["world", "show", "--out", str(out)])
     assert res.exit_code == 0, res.output
     assert out.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_experiment_figure7_json_short_protocol(tmp_path: Path) -> None:
+    res = roll("experiment", "figure7", "--seeds", "5", "--iterations", "2", "--switch-at", "1",
+               "--artificial", "5", "--out", str(tmp_path), "--json")
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert len(out["rows"]) == 2 * 3
+    assert {r["predictor"] for r in out["rows"]} == {"programmed", "natural", "artificial"}
+    assert [r["plan"] for r in out["rows"][::3]] == ["set-the-table", "cook-pasta"]
+    assert len(out["claims"]) == 6
+    for f in ("figure7.csv", "figure7.png", "report.md"):
+        assert (tmp_path / f).exists()
