@@ -16,7 +16,7 @@ def _s(x: float | None) -> str:
 
 @user_errors
 def agenda(
-    store: Annotated[str | None, typer.Option("--store", help="SQLAlchemy URL or SQLite path [env ROLL_STORE; default data/roll.db]")] = None,
+    store: Annotated[str | None, typer.Option("--store", help="SQLAlchemy URL or SQLite path (env ROLL_STORE; default data/roll.db)")] = None,
     min_count: Annotated[int, typer.Option("--min-count", min=1, help="Fewest tasks in a context (and elsewhere) to test it.")] = 5,
     alpha: Annotated[float, typer.Option("--alpha", min=0.0, max=1.0, help="Adjusted p-value for a finding.")] = 0.05,
     correction: Annotated[str, typer.Option("--correction", help="bh (Benjamini-Hochberg) or holm.")] = "bh",
@@ -35,15 +35,22 @@ def agenda(
 
     from roll_cli.cli.render import console
 
-    t = Table(title=f"learning agenda: {len(result.findings)} finding(s) from {result.tests} tests over "
+    t = Table(title=f"learning agenda: {len(result.findings)} finding(s) from {result.tested} tests over "
                     f"{result.tasks} tasks of {result.runs} runs ({result.correction}, alpha {result.alpha})")
-    for c in ("#", "task", "context", "n", "fail here", "fail elsewhere", "median s here (ok)", "elsewhere", "strongest", "adj. p"):
-        t.add_column(c)
+    t.add_column("#", justify="right")
+    t.add_column("task in context", overflow="fold")
+    t.add_column("failed here / elsewhere")
+    t.add_column("median s (ok) here / elsewhere")
+    t.add_column("test", overflow="fold")
+    t.add_column("adj. p", justify="right")
     for f in result.findings:
         a, b = f.evidence["context"], f.evidence["other_contexts"]
-        t.add_row(str(f.rank), f.task, f.context, str(a["n"]), f"{a['failures']}/{a['n']}", f"{b['failures']}/{b['n']}",
-                  _s(a["median_duration"]), _s(b["median_duration"]), f"{f.evidence['strongest']} ({f.direction})",
-                  f"{f.strength:.2g}")
+        t.add_row(str(f.rank), f"{f.task} in {f.context}", f"{a['failures']}/{a['n']} / {b['failures']}/{b['n']}",
+                  f"{_s(a['median_duration'])} / {_s(b['median_duration'])}",
+                  f"{f.evidence['strongest']} ({f.direction})", f"{f.strength:.2g}")
     console.print(t)
+    for f in result.findings:
+        console.print(f"{f.rank}. {f.task} in {f.context} ({f.direction}): record with task-path "
+                      f"{', '.join(f.anchor.splitlines())}", soft_wrap=True)
     for p in result.written:
         console.print(f"wrote {p}")

@@ -42,7 +42,7 @@ try:
 except ImportError:  # pragma: no cover - only while the store CLI is missing
     pass
 
-StoreOpt = Annotated[str | None, typer.Option("--store", help="SQLAlchemy URL or SQLite path [env ROLL_STORE; default data/roll.db]")]
+StoreOpt = Annotated[str | None, typer.Option("--store", help="SQLAlchemy URL or SQLite path (env ROLL_STORE; default data/roll.db)")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as JSON.")]
 WorldOpt = Annotated[str | None, typer.Option("--world", help="World layout file (default data/worlds/kitchen.yaml), or 'toy'.")]
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the (first) run.")]
@@ -63,6 +63,7 @@ def run(
     gui: Annotated[bool, typer.Option("--gui", help="Open pybullet's GUI (needs a display).")] = False,
     record_all: Annotated[bool, typer.Option("--record-all", help="Log every fluent at every tick (the XAVIER approach, for comparison).")] = False,
     learned: LearnedOpt = None,
+    trace: Annotated[bool, typer.Option("--trace/--no-trace", help="Record the driven path (robot pose at 2 Hz) for 'roll world show --run'.")] = True,
     json_out: JsonOpt = False,
 ) -> None:
     """Run a plan in the world and record the run and its task tree in the store."""
@@ -74,7 +75,7 @@ def run(
         listeners = [] if json_out else [SimProgress(status)]
         result = stage.run(plan, store_url(store), plan_name=plan_name, seed=seed, world_file=world,
                            args=parse_args_yaml(args), gui=gui, learned_specs=learned or (), record_all=record_all,
-                           listeners=listeners)
+                           listeners=listeners, trace=trace)
     if json_out:
         print_json(result.to_json())
     else:

@@ -16,7 +16,7 @@ model_app = typer.Typer(
     no_args_is_help=False,
 )
 
-StoreOpt = Annotated[str | None, typer.Option("--store", help="SQLAlchemy URL or SQLite path [env ROLL_STORE; default data/roll.db]")]
+StoreOpt = Annotated[str | None, typer.Option("--store", help="SQLAlchemy URL or SQLite path (env ROLL_STORE; default data/roll.db)")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as JSON.")]
 
 

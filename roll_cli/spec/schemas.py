@@ -17,6 +17,7 @@ SCHEMA_KINDS: dict[str, str] = {
     "experience": "automata",
     "abstraction": "abstraction",
     "learning": "learning-problem",
+    "behaviour": "behaviour-model",
 }
 
 
@@ -75,7 +76,10 @@ def validate(doc: Any, kind: str, file: str) -> None:
     if not errors:
         return
     # Prefer the most specific error of each branch (jsonschema's relevance heuristic).
-    best = jsonschema.exceptions.best_match(errors)
+    try:
+        best = jsonschema.exceptions.best_match(errors)
+    except TypeError:  # its ordering compares paths; a YAML key 0 beside 'goal' cannot be ordered
+        best = min(errors, key=lambda e: (len(e.absolute_path), [str(p) for p in e.absolute_path]))
     line = line_of(doc, list(best.absolute_path))
     more = f" ({len(errors) - 1} more problem(s))" if len(errors) > 1 else ""
     raise SpecError(f"schema violation: {_describe(best)}{more}", file=file, line=line)

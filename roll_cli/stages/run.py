@@ -15,6 +15,9 @@ from roll_cli.core.records import Experience, RunSummary
 from roll_cli.plan.listener import PlanListener
 from roll_cli.stages.session import Session, open_session
 
+#: Experience specs shipped with the package (the robot's driven path).
+BUILTIN = Path(__file__).resolve().parent / "builtin"
+
 
 @dataclass(frozen=True)
 class RunResult:
@@ -69,8 +72,13 @@ class CollectResult:
 
 def execute(session: Session, store: Any, plan_name: str | None, args: dict[str, Any], seeds: Sequence[int], *,
             listeners: Sequence[PlanListener] = (), automata: Any = None, spec_ids: dict[str, int] | None = None,
-            on_run: Callable[[RunResult], None] | None = None, store_experiences: bool = True) -> list[RunResult]:
+            on_run: Callable[[RunResult], None] | None = None, store_experiences: bool = True,
+            recorders: Sequence[Any] = ()) -> list[RunResult]:
     """Run a plan once per seed, recording each run (and its experiences) in the store.
+
+    ``automata`` is the listener whose experiences the run's result reports;
+    ``recorders`` are more listeners with ``reset()``/``experiences()`` (the built-in
+    robot path, ``--record-all``) whose experiences are stored too.
 
     With ``store_experiences=False`` (evaluation runs, held-out data) the experiences are
     returned but only the run and its task tree are stored.
@@ -83,21 +91,23 @@ def execute(session: Session, store: Any, plan_name: str | None, args: dict[str,
 
     plan = plan_name or session.library.default_plan
     session.library.get(plan)  # unknown plan: SpecError naming the known ones
-    all_listeners = list(listeners)
+    all_listeners = [*listeners, *recorders]
     if automata is not None:
         all_listeners.append(automata)
     interp = Interpreter(session.library, session.world, listeners=all_listeners, functions=session.functions)
     results: list[RunResult] = []
     for seed in seeds:
-        if automata is not None:
-            automata.reset()
+        for r in (automata, *recorders):
+            if r is not None:
+                r.reset()
         from roll_cli.core.records import RunInfo
 
         info = RunInfo(plan=plan, plan_file=session.plan_file, world=session.world.name, seed=seed, args=args)
         run_id = store.begin_run(info, datetime.now(UTC))
         summary = interp.run(plan, args, seed=seed)
         experiences = tuple(automata.experiences()) if automata is not None else ()
-        store.finish_run(run_id, summary, experiences if store_experiences else (), spec_ids or {},
+        extra = [e for r in recorders for e in r.experiences()]
+        store.finish_run(run_id, summary, [*(experiences if store_experiences else ()), *extra], spec_ids or {},
                          datetime.now(UTC))
         result = RunResult(run_id=run_id, summary=summary, experiences=experiences)
         results.append(result)
@@ -160,11 +170,12 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
 def run(plan_file: str | Path, store_url: str, *, plan_name: str | None = None, seed: int = 0,
         world_file: str | None = None, args: dict[str, Any] | None = None, gui: bool = False,
         listeners: Sequence[PlanListener] = (), learned_specs: Sequence[str | Path] = (),
-        record_all: bool = False) -> RunResult:
+        record_all: bool = False, trace: bool = True) -> RunResult:
     """``roll run``: run a plan once and record the run and its task tree.
 
-    With ``record_all`` every fluent is also logged at every tick (see
-    :mod:`roll_cli.stages.record_all`).
+    With ``trace`` the built-in ``robot-path`` automaton records the driven path (for
+    ``roll world show --run``). With ``record_all`` every fluent is also logged at every
+    tick (see :mod:`roll_cli.stages.record_all`).
     """
     from roll_cli.store import open_store
 
@@ -173,13 +184,22 @@ def run(plan_file: str | Path, store_url: str, *, plan_name: str | None = None, 
         learned = learned_functions_for(store, learned_specs)
         session = open_session(plan_file, world_file=world_file, gui=gui, learned=learned)
         try:
-            recorder, spec_ids = None, {}
+            recorders: list[Any] = []
+            spec_ids: dict[str, int] = {}
+            if trace:
+                from roll_cli.automata import AutomataListener
+
+                path_spec = load_specs([BUILTIN / "robot_path.yaml"], session)
+                spec_ids.update({s.content_hash: store.register_spec("experience", s.name, s.content_hash, s.text)
+                                 for s in path_spec})
+                recorders.append(AutomataListener(path_spec, functions=session.functions, fluents=session.world))
             if record_all:
                 from roll_cli.stages import record_all as ra
 
-                recorder, spec_ids = ra.RecordAllListener(), ra.register(store)
+                recorders.append(ra.RecordAllListener())
+                spec_ids.update(ra.register(store))
             return execute(session, store, plan_name, dict(args or {}), [seed], listeners=listeners,
-                           automata=recorder, spec_ids=spec_ids)[0]
+                           spec_ids=spec_ids, recorders=recorders)[0]
         finally:
             session.close()
     finally:

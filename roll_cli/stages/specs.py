@@ -47,6 +47,10 @@ def validate_file(path: str | Path) -> str:
         from roll_cli.stages.learn import check_learning_spec
 
         check_learning_spec(path)
+    elif kind == "behaviour":
+        from roll_cli.behaviour import load_behaviour_spec
+
+        load_behaviour_spec(path)
     return kind
 
 
@@ -87,16 +91,16 @@ def world_map(world_file: str | None, out: str | Path, *, run_id: int | None = N
 
         store = open_store(store_url, create=False)
         try:
-            path_xy = navigation_path(store, run_id, layout)
+            path_xy = store.robot_path(run_id, "robot-path") or navigation_path(store, run_id, layout)
         finally:
             store.close()
     return render_map(layout, Path(out), path_xy=path_xy)
 
 
 def navigation_path(store: Any, run_id: int, layout: Any) -> list[tuple[float, float]]:
-    """The robot's way through a stored run: its start, then the pose each ``navigate``
-    task ended at, in order. (The store keeps task trees and experiences, not a pose
-    trace, so the map draws straight segments between navigation end points.)"""
+    """The robot's way through a stored run that has no ``robot-path`` trace (runs of
+    ``roll collect``, or ``roll run --no-trace``): its start, then the pose each
+    ``navigate`` task ended at, in order (straight segments between them)."""
     from roll_cli.core.enums import TaskKind
     from roll_cli.expr.stdlib import as_pose
 

@@ -136,3 +136,20 @@ def test_experiment_figure7_json_short_protocol(tmp_path: Path) -> None:
     assert len(out["claims"]) == 6
     for f in ("figure7.csv", "figure7.png", "report.md"):
         assert (tmp_path / f).exists()
+
+
+def test_run_records_driven_path_for_world_show(tmp_path: Path) -> None:
+    db = tmp_path / "roll.db"
+    res = runner.invoke(app, ["run", "plans/set_table.yaml", "--store", str(db), "--json"])
+    assert res.exit_code == 0, res.output
+    from roll_cli.store import open_store
+
+    with open_store(str(db), create=False) as store:
+        path = store.robot_path(1, "robot-path")
+    assert len(path) > 50  # 2 Hz over a 100+ s run
+    steps = [((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2) ** 0.5 for a, b in zip(path, path[1:], strict=False)]
+    assert max(steps) < 0.6 / 2 + 0.05  # never faster than the top speed at 2 Hz: nothing teleports
+    out = tmp_path / "map.png"
+    res = runner.invoke(app, ["world", "show", "--run", "1", "--store", str(db), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert out.stat().st_size > 10_000

@@ -1,0 +1,62 @@
+"""``roll agenda``: scan the task trees of stored runs for tasks that fail more often
+or take longer in one context, and generate experience specs for those contexts.
+
+The stage reads runs and task trees from the store and hands them to
+:mod:`roll_cli.behaviour.agenda`; every generated spec is checked by the experience
+spec loader before it is reported or written. See docs/behaviour.md.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from roll_cli.core.errors import StoreError
+
+
+def agenda(store_url: str, *, min_count: int = 5, alpha: float = 0.05, correction: str = "bh",
+           out: str | Path | None = None, plan: str | None = None) -> Any:
+    """Build the learning agenda of the store's runs.
+
+    Args:
+        store_url: The experience store.
+        min_count: Fewest tasks in a context (and elsewhere) for it to be tested.
+        alpha: Adjusted p-value at or below which a group is a finding.
+        correction: ``bh`` or ``holm``.
+        out: Directory to write one spec file per finding (``NN-name.yaml``).
+        plan: Only runs of this plan (name).
+
+    Returns:
+        The :class:`~roll_cli.behaviour.agenda.Agenda`; ``written`` lists the files.
+
+    Raises:
+        StoreError: no store, or no finished runs in it.
+    """
+    from roll_cli.automata import load_experience_text
+    from roll_cli.behaviour import analyse, observations
+    from roll_cli.store import open_store
+
+    if min_count < 1:
+        from roll_cli.core.errors import SpecError
+
+        raise SpecError("--min-count must be at least 1")
+    with open_store(store_url, create=False) as store:
+        runs = [r for r in store.runs() if r.complete and (plan is None or r.plan == plan)]
+        if not runs:
+            what = f" of plan {plan!r}" if plan else ""
+            raise StoreError(f"store {store.url} holds no finished runs{what} to build an agenda from "
+                             "(run `roll run` or `roll collect` first)")
+        obs = observations((r.id, store.tasks(r.id)) for r in runs)
+    result = analyse(obs, min_count=min_count, alpha=alpha, correction=correction)
+    for f in result.findings:
+        load_experience_text(f.spec_text, file=f"<agenda finding {f.rank}>")
+    written: list[str] = []
+    if out is not None:
+        d = Path(out)
+        d.mkdir(parents=True, exist_ok=True)
+        for f in result.findings:
+            p = d / f"{f.rank:02d}-{f.spec_name}.yaml"
+            p.write_text(f.spec_text, encoding="utf-8")
+            written.append(str(p))
+    result.written = written
+    return result

@@ -1,0 +1,202 @@
+"""``roll model``: learn a PHHA from stored experiences, simulate it, calibrate it.
+
+The stage opens the store, reads the experience trees (and run plans for ``--plan``)
+and hands them to :mod:`roll_cli.behaviour`; see docs/behaviour.md.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from roll_cli.core.errors import LearningError, SpecError, StoreError
+
+#: Where ``--compare`` looks for the spec that recorded the automaton (by content hash)
+#: when no ``--spec`` is given.
+SPEC_DIRS: tuple[str, ...] = ("specs",)
+
+
+@dataclass
+class ModelResult:
+    """The outcome of ``roll model``."""
+
+    model: dict[str, Any]
+    out: Path | None = None
+    mermaid: str = ""
+    png: Path | None = None
+    notes: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain data for ``--json``: the model, plus where it was written."""
+        return {**self.model, "written": {"json": str(self.out) if self.out else None,
+                                          "png": str(self.png) if self.png else None},
+                "mermaid": self.mermaid, "notes": self.notes}
+
+
+def _known_automata(store: Any) -> list[str]:
+    return sorted(store.stats().by_automaton)
+
+
+def learn_model(automaton: str | None, store_url: str, *, plan: str | None = None,
+                model_spec: str | Path | None = None, out: str | Path | None = None,
+                spec_hash: str | None = None, keep_samples: bool = True) -> ModelResult:
+    """Learn the PHHA of ``automaton`` from the store (and write it to ``out``).
+
+    Args:
+        automaton: The root automaton's path (default: the model spec's ``automaton``).
+        store_url: The experience store.
+        plan: Only activations of runs of this plan (its name, or its plan file).
+        model_spec: A ``behaviour-model:`` spec with conditional tables.
+        out: JSON file to write; a Mermaid file (``.mmd``) is written next to it, and
+            a PNG when Graphviz's ``dot`` is installed.
+        spec_hash: The spec version (default: the newest activation's).
+        keep_samples: Keep empirical samples (needed for empirical simulation).
+
+    Raises:
+        SpecError, StoreError, LearningError: bad spec, unusable store, unknown automaton,
+            no experiences.
+    """
+    from roll_cli.behaviour import learn_phha, load_behaviour_spec, to_dot, to_mermaid
+    from roll_cli.store import open_store
+
+    spec = load_behaviour_spec(model_spec) if model_spec else None
+    automaton = automaton or (spec.automaton if spec else None)
+    if not automaton:
+        raise SpecError("give --automaton (or a model spec with `automaton:`)")
+    plan = plan or (spec.plan if spec else None)
+    if spec:
+        for c in spec.conditions:
+            if c.node != automaton and not c.node.startswith(automaton + "/"):
+                raise SpecError(f"condition node {c.node!r} is not {automaton!r} or one of its modes",
+                                file=spec.file, line=c.line)
+    with open_store(store_url, create=False) as store:
+        roots = store.experiences(automaton, spec_hash=spec_hash, with_children=True)
+        if not roots:
+            known = _known_automata(store)
+            if not known:
+                raise StoreError(f"store {store.url} holds no experiences (run `roll collect` first)")
+            raise LearningError(f"no experiences of automaton {automaton!r} in the store (known: {', '.join(known)})")
+        if plan:
+            plans: dict[int, tuple[str, str | None]] = {}
+            for rid in {r.run_id for r in roots}:
+                row = store.run(rid)
+                plans[rid] = (row.plan, row.plan_file)
+            roots = [r for r in roots if plan in (plans[r.run_id][0], plans[r.run_id][1])
+                     or (plans[r.run_id][1] or "").endswith(str(plan))]
+            if not roots:
+                seen = sorted({p for p, _ in plans.values()})
+                raise LearningError(f"no experiences of {automaton!r} from runs of plan {plan!r} "
+                                    f"(plans with such experiences: {', '.join(seen)})")
+        model = learn_phha(roots, automaton, spec_hash=roots[0].spec_hash, plan=plan,
+                           conditions=spec.conditions if spec else (), keep_samples=keep_samples)
+    result = ModelResult(model=model, mermaid=to_mermaid(model))
+    if out is not None:
+        path = Path(out)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        from roll_cli.core.values import to_plain
+
+        path.write_text(json.dumps(to_plain(model), indent=1) + "\n", encoding="utf-8")
+        path.with_suffix(".mmd").write_text(result.mermaid, encoding="utf-8")
+        result.out = path
+        dot = shutil.which("dot")
+        if dot is None:
+            result.notes.append("Graphviz `dot` is not installed: no PNG (the Mermaid diagram is written)")
+        else:
+            png = path.with_suffix(".png")
+            proc = subprocess.run([dot, "-Tpng", "-o", str(png)], input=to_dot(model), text=True,
+                                  capture_output=True, timeout=60, check=False)
+            if proc.returncode == 0:
+                result.png = png
+            else:
+                result.notes.append(f"dot failed: {proc.stderr.strip()[:200]}")
+    return result
+
+
+def load_model(file: str | Path) -> dict[str, Any]:
+    """Read a model JSON file written by ``roll model --out``.
+
+    Raises:
+        SpecError: missing file, not JSON, not a behaviour model.
+    """
+    from roll_cli.behaviour import check_model
+
+    p = Path(file)
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SpecError("no such model file", file=str(file)) from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise SpecError(f"not a JSON model file: {exc}", file=str(file)) from None
+    return check_model(doc, str(file))
+
+
+def simulate_model(file: str | Path, runs: int, *, seed: int = 0, sampler: str = "empirical",
+                   node: str | None = None) -> dict[str, Any]:
+    """``roll model simulate``: Monte Carlo prediction of duration and failure rate."""
+    from roll_cli.behaviour import simulate
+
+    model = load_model(file)
+    res = simulate(model, runs, seed=seed, sampler=sampler, node=node)
+    res["model"] = str(file)
+    res["automaton"] = model["automaton"]
+    return res
+
+
+def find_spec_by_hash(content_hash: str, dirs: tuple[str, ...] = SPEC_DIRS) -> Path | None:
+    """The experience spec file (YAML under ``dirs``) whose text has this sha256."""
+    for d in dirs:
+        base = Path(d)
+        if not base.is_dir():
+            continue
+        for f in sorted([*base.rglob("*.yaml"), *base.rglob("*.yml")]):
+            try:
+                if hashlib.sha256(f.read_text(encoding="utf-8").encode("utf-8")).hexdigest() == content_hash:
+                    return f
+            except (OSError, UnicodeDecodeError):
+                continue
+    return None
+
+
+def compare(file: str | Path, plan_file: str | Path, runs: int, store_url: str, *, seed: int = 0,
+            sim_runs: int = 10_000, sampler: str = "empirical", world_file: str | None = None,
+            spec_file: str | Path | None = None, plan_name: str | None = None,
+            args: dict[str, Any] | None = None) -> dict[str, Any]:
+    """``roll model simulate --compare``: run the real plan ``runs`` times with the spec
+    that recorded the automaton and compare the model's prediction with what happened.
+
+    The spec is ``spec_file``, or the file under ``specs/`` whose content hash is the
+    model's ``spec_hash``. The comparison runs are stored like any collected runs.
+
+    Raises:
+        SpecError: no spec found, or it does not define the automaton.
+    """
+    from roll_cli.behaviour import activations_from_experiences, calibration, outcome_category, simulate
+    from roll_cli.stages.run import collect
+
+    model = load_model(file)
+    automaton = model["automaton"]
+    if spec_file is None:
+        h = model.get("spec_hash")
+        found = find_spec_by_hash(h) if h else None
+        if found is None:
+            raise SpecError(f"no spec under {', '.join(SPEC_DIRS)}/ has the content hash {h} of the spec that "
+                            f"recorded {automaton!r}; give it with --spec FILE")
+        spec_file = found
+    res = collect([spec_file], plan_file, store_url, plan_name=plan_name, runs=runs, seed=seed,
+                  world_file=world_file, args=args)
+    observed = [a for r in res.runs for a in activations_from_experiences(r.experiences, automaton, r.run_id)]
+    if not observed:
+        raise LearningError(f"the {runs} run(s) of {plan_file} recorded no {automaton!r} activation "
+                            f"(spec {spec_file})")
+    pred = simulate(model, sim_runs, seed=seed, sampler=sampler)
+    durs = [a.t_end - a.t_begin for a in observed if a.t_end is not None]
+    cal = calibration(pred, durs, [outcome_category(a.outcome, a.failure_class) for a in observed])
+    spec_hash = next(iter(res.spec_hashes.values()), None)
+    return {"model": str(file), "automaton": automaton, "plan": str(plan_file), "runs": [r.run_id for r in res.runs],
+            "spec": str(spec_file), "spec_hash_matches": spec_hash == model.get("spec_hash"),
+            "sampler": sampler, "simulated": sim_runs, **cal}
