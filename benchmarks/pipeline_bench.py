@@ -32,22 +32,34 @@ def cli_start(reps: int = 15) -> dict[str, Any]:
 
 
 def collection_overhead(reps: int = 9) -> dict[str, Any]:
-    """The same set-the-table run with all shipped specs attached against none (same
-    seed, same store kind, interleaved)."""
-    from roll_cli.stages.run import collect
+    """The wall time of a set-the-table run with all shipped specs attached against the
+    same run (same seed) with none, interleaved. Both runs are stored (the run, its task
+    tree and, with specs, its experiences) in one SQLite store; loading the world, the
+    plans and the specs happens once, before timing."""
+    from roll_cli.automata import AutomataListener
+    from roll_cli.stages.run import execute, load_specs
+    from roll_cli.stages.session import open_session
+    from roll_cli.store import open_store
 
     tmp = Path(tempfile.mkdtemp(prefix="roll-bench-"))
-    plan = REPO / "plans" / "set_table.yaml"
-    counter = iter(range(10_000))
+    store = open_store(str(tmp / "overhead.db"))
+    session = open_session(REPO / "plans" / "set_table.yaml")
+    try:
+        specs = load_specs(ALL_SPECS, session)
+        spec_ids = {s.content_hash: store.register_spec("experience", s.name, s.content_hash, s.text) for s in specs}
+        listener = AutomataListener(specs, functions=session.functions, fluents=session.world)
 
-    def with_specs() -> None:
-        collect(ALL_SPECS, plan, str(tmp / f"a{next(counter)}.db"), seed=1)
+        def with_specs() -> None:
+            execute(session, store, "set-the-table", {}, [1], automata=listener, spec_ids=spec_ids)
 
-    def without() -> None:
-        collect([], plan, str(tmp / f"b{next(counter)}.db"), seed=1)
+        def without() -> None:
+            execute(session, store, "set-the-table", {}, [1])
 
-    with_specs(), without()  # warm caches (imports, URDF parsing)
-    times = side_by_side({"all specs": with_specs, "no specs": without}, reps)
+        with_specs(), without()  # warm caches
+        times = side_by_side({"all specs": with_specs, "no specs": without}, reps)
+    finally:
+        session.close()
+        store.close()
     return {"all specs": stat(times["all specs"]), "no specs": stat(times["no specs"]),
             "ratio": ratio_stat(times["all specs"], times["no specs"]), "specs": len(ALL_SPECS)}
 
