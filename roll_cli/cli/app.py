@@ -7,7 +7,7 @@ SQLAlchemy) are imported inside the commands, so ``roll --help`` starts fast.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -126,14 +126,9 @@ def abstract(
     json_out: JsonOpt = False,
 ) -> None:
     """Turn raw experiences into abstract ones (incrementally) and store them."""
-    from roll_cli.cli.render import console, kv_table
     from roll_cli.stages.abstract import abstract as stage
 
-    result = stage(spec, store_url(store))
-    if json_out:
-        print_json(result.to_json())
-    else:
-        console.print(kv_table(f"abstraction {result.to_json().get('name', '')}", list(result.to_json().items())))
+    _show("abstraction", stage(spec, store_url(store)).to_json(), json_out)
 
 
 @app.command()
@@ -144,14 +139,19 @@ def learn(
     json_out: JsonOpt = False,
 ) -> None:
     """Train a learning problem's model on its experience and store it (skops)."""
-    from roll_cli.cli.render import console, kv_table
     from roll_cli.stages.learn import learn as stage
 
-    result = stage(spec, store_url(store))
+    _show("learned", stage(spec, store_url(store)).to_json(), json_out)
+
+
+def _show(title: str, data: dict[str, Any], json_out: bool) -> None:
+    """A stage result as JSON or as a two-column rich table."""
     if json_out:
-        print_json(result.to_json())
-    else:
-        console.print(kv_table(f"learned {result.to_json().get('name', '')}", list(result.to_json().items())))
+        print_json(data)
+        return
+    from roll_cli.cli.render import console, kv_table
+
+    console.print(kv_table(f"{title} {data.get('name', '')}", list(data.items())))
 
 
 @app.command()
