@@ -37,7 +37,7 @@ def collection_overhead(reps: int = 9) -> dict[str, Any]:
     tree and, with specs, its experiences) in one SQLite store; loading the world, the
     plans and the specs happens once, before timing."""
     from roll_cli.automata import AutomataListener
-    from roll_cli.stages.run import execute, load_specs
+    from roll_cli.stages.run import execute, load_specs, spec_rows
     from roll_cli.stages.session import open_session
     from roll_cli.store import open_store
 
@@ -46,11 +46,11 @@ def collection_overhead(reps: int = 9) -> dict[str, Any]:
     session = open_session(REPO / "plans" / "set_table.yaml")
     try:
         specs = load_specs(ALL_SPECS, session)
-        spec_ids = {s.content_hash: store.register_spec("experience", s.name, s.content_hash, s.text) for s in specs}
+        rows = spec_rows(specs)
         listener = AutomataListener(specs, functions=session.functions, fluents=session.world)
 
         def with_specs() -> None:
-            execute(session, store, "set-the-table", {}, [1], automata=listener, spec_ids=spec_ids)
+            execute(session, store, "set-the-table", {}, [1], automata=listener, specs=rows)
 
         def without() -> None:
             execute(session, store, "set-the-table", {}, [1])

@@ -163,6 +163,9 @@ def parse_abstraction(doc: Any, file: str) -> AbstractionSpec:
         collect = None
         if "collect" in src:
             cp = Path(file).parent / src["collect"]
+            if not str(src["collect"]).endswith((".yaml", ".yml")):  # never read other files
+                raise SpecError(f"collect spec {src['collect']!r} must be a .yaml file", file=file,
+                                line=line_of(doc, [KEY, "source", "collect"]))
             if not cp.is_file():
                 raise SpecError(f"collect spec {src['collect']!r} does not exist ({cp})", file=file,
                                 line=line_of(doc, [KEY, "source", "collect"]))

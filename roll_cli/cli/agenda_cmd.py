@@ -51,6 +51,6 @@ def agenda(
     console.print(t)
     for f in result.findings:
         console.print(f"{f.rank}. {f.task} in {f.context} ({f.direction}): record with task-path "
-                      f"{', '.join(f.anchor.splitlines())}", soft_wrap=True)
+                      f"{', '.join(f.anchor.splitlines())}", soft_wrap=True, markup=False)
     for p in result.written:
-        console.print(f"wrote {p}")
+        console.print(f"wrote {p}", markup=False)

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from rich.markup import escape
 
 from roll_cli.cli.common import print_json, store_url, user_errors
 from roll_cli.core.errors import SpecError
@@ -80,7 +81,7 @@ def run(
         print_json(result.to_json())
     else:
         console.print(task_tree(result.summary))
-        console.print(f"stored as run [bold]{result.run_id}[/] in {store_url(store)}")
+        console.print(f"stored as run [bold]{result.run_id}[/] in {escape(store_url(store))}")
     if str(result.summary.status) != "succeeded":
         raise typer.Exit(1)
 
@@ -113,9 +114,10 @@ def collect(
         return
     console.print(collect_table(result.counts()))
     for target in result.unknown_targets:
-        console.print(f"[yellow]note:[/] no plan or primitive {target!r} in {plan}: automata anchored on it record nothing")
+        console.print(f"[yellow]note:[/] no plan or primitive {escape(repr(target))} in {escape(str(plan))}: "
+                      "automata anchored on it record nothing")
     ok = sum(1 for r in result.runs if str(r.summary.status) == "succeeded")
-    console.print(f"{len(result.runs)} run(s), {ok} succeeded; stored in {store_url(store)}")
+    console.print(f"{len(result.runs)} run(s), {ok} succeeded; stored in {escape(store_url(store))}")
 
 
 @app.command()
@@ -209,25 +211,26 @@ def figure7(
         print_json(result.to_json())
     else:
         console.print(result.table())
-        console.print(f"wrote {out}/figure7.csv, figure7.png, report.md")
+        console.print(f"wrote {escape(str(out))}/figure7.csv, figure7.png, report.md")
 
 
 @spec_app.command("validate")
 @user_errors
 def spec_validate(
     files: Annotated[list[Path], typer.Argument(help="Spec, plan or world files.")],
+    learned: LearnedOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Check spec, plan and world files against their JSON Schemas (exit 2 if one is invalid)."""
     from roll_cli.cli.render import console
     from roll_cli.stages.specs import validate_file
 
-    results = [validate_file(f) for f in files]
+    results = [validate_file(f, learned or ()) for f in files]
     if json_out:
         print_json([{"file": str(f), "kind": k} for f, k in zip(files, results, strict=True)])
     else:
         for f, k in zip(files, results, strict=True):
-            console.print(f"[green]ok[/] {f} ({k})")
+            console.print(f"[green]ok[/] {escape(str(f))} ({k})")
 
 
 @spec_app.command("show")

@@ -32,8 +32,11 @@ def user_errors(fn: F) -> F:
             return fn(*args, **kwargs)
         except RollError as exc:
             from rich.console import Console
+            from rich.text import Text
 
-            Console(stderr=True, highlight=False, soft_wrap=True).print(f"[bold red]error:[/] {exc}", markup=True)
+            # the message is plain text: file names and expressions may contain [ ] or :x:
+            Console(stderr=True, highlight=False, soft_wrap=True, emoji=False).print(
+                Text.assemble(("error:", "bold red"), " ", str(exc)))
             raise typer.Exit(USER_ERROR_EXIT) from None
 
     return wrapper  # type: ignore[return-value]

@@ -89,7 +89,7 @@ def model(
     typer.echo(result.mermaid)
     if result.out:
         console.print(f"wrote {result.out} and {result.out.with_suffix('.mmd')}"
-                      + (f" and {result.png}" if result.png else ""))
+                      + (f" and {result.png}" if result.png else ""), markup=False)
     for n in result.notes:
         console.print(f"[yellow]note:[/] {n}")
 

@@ -8,7 +8,8 @@ locals, functions) with the spec's file and line. Python's parser is only used t
 nothing is ever given to ``eval`` or ``exec``.
 
 The language: literals (numbers, strings, ``true``/``false``/``null`` and Python's
-spellings), lists, tuples, dicts, arithmetic ``+ - * / // % **``, comparisons (chained),
+spellings), lists, tuples, dicts, arithmetic ``+ - * / // % **`` (``%`` of numbers only: no
+text formatting), comparisons (chained),
 ``and or not``, ``in``, ``a if c else b``, subscripts ``x[0]`` ``d["k"]``, the fields of
 poses and mappings ``p.x`` (no names starting with ``_``), bare names (variables the
 context resolves), and calls of registered functions by name. There are no loops,
@@ -21,6 +22,7 @@ from __future__ import annotations
 import ast
 import math
 import operator
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -34,8 +36,10 @@ MAX_SOURCE = 2000
 MAX_NODES = 400
 #: Largest absolute exponent of ``**``.
 MAX_EXPONENT = 1000
-#: Largest string or list a ``*`` or ``+`` may build.
+#: Largest string or list a ``*`` or ``+`` may build (counted through nested lists).
 MAX_SEQ = 100_000
+#: Most bits of an integer product (``x * x`` in a loop would otherwise grow without end).
+MAX_INT_BITS = 4096
 
 Evaluator = Callable[[Any], Any]
 
@@ -133,19 +137,71 @@ def _bounded_pow(a: Any, b: Any) -> Any:
     return operator.pow(a, b)
 
 
+_SIZED = (str, list, tuple, dict)
+_CONTAINERS = (list, tuple, dict)
+
+
+def size_of(value: Any, limit: int = MAX_SEQ) -> int:
+    """How many items (list, tuple and dict entries, characters of text) ``value`` holds,
+    counted through nested containers (shared ones as often as they are referenced, since
+    copying and printing visit them that often). Stops counting once above ``limit``, so
+    it costs at most ``limit`` steps."""
+    total = 0
+    stack = [value]
+    while stack:
+        v = stack.pop()
+        if isinstance(v, str):
+            total += len(v)
+            continue
+        if isinstance(v, dict):
+            total += len(v)
+            if total > limit:
+                return total
+            stack.extend([x for x in v.values() if isinstance(x, _SIZED)])
+            stack.extend([x for x in v if isinstance(x, str | tuple)])
+        elif isinstance(v, list | tuple):
+            total += len(v)
+            if total > limit:
+                return total
+            stack.extend([x for x in v if isinstance(x, _SIZED)])
+        if total > limit:
+            return total
+    return total
+
+
+def check_size(value: Any) -> Any:
+    """``value`` if its :func:`size_of` is at most :data:`MAX_SEQ`, else EvaluationError."""
+    if size_of(value) > MAX_SEQ:
+        raise EvaluationError(f"result would be larger than {MAX_SEQ} items")
+    return value
+
+
+def _big_ints(a: Any, b: Any) -> bool:
+    return (isinstance(a, int) and isinstance(b, int)
+            and a.bit_length() + b.bit_length() > MAX_INT_BITS)
+
+
 def _bounded_mul(a: Any, b: Any) -> Any:
     if isinstance(a, str | list | tuple) or isinstance(b, str | list | tuple):
         seq, n = (a, b) if isinstance(a, str | list | tuple) else (b, a)
-        if isinstance(n, int) and len(seq) * max(n, 0) > MAX_SEQ:
+        if isinstance(n, int) and n > 0 and size_of(seq, MAX_SEQ // n + 1) * n > MAX_SEQ:
             raise EvaluationError(f"result would be longer than {MAX_SEQ}")
+    elif _big_ints(a, b):
+        raise EvaluationError(f"integer product would have more than {MAX_INT_BITS} bits")
     return operator.mul(a, b)
 
 
 def _bounded_add(a: Any, b: Any) -> Any:
-    r = operator.add(a, b)
-    if isinstance(r, str | list | tuple) and len(r) > MAX_SEQ:
-        raise EvaluationError(f"result would be longer than {MAX_SEQ}")
-    return r
+    if isinstance(a, str | list | tuple) and isinstance(b, str | list | tuple):
+        if size_of(a) + size_of(b) > MAX_SEQ:
+            raise EvaluationError(f"result would be longer than {MAX_SEQ}")
+    return operator.add(a, b)
+
+
+def _bounded_mod(a: Any, b: Any) -> Any:
+    if isinstance(a, str | bytes):  # printf-style formatting: '%999999999d' % 1 is a GB
+        raise EvaluationError("'%' formatting of text is not allowed")
+    return operator.mod(a, b)
 
 
 _BINOPS: dict[type, Callable[[Any, Any], Any]] = {
@@ -154,7 +210,7 @@ _BINOPS: dict[type, Callable[[Any, Any], Any]] = {
     ast.Mult: _bounded_mul,
     ast.Div: operator.truediv,
     ast.FloorDiv: operator.floordiv,
-    ast.Mod: operator.mod,
+    ast.Mod: _bounded_mod,
     ast.Pow: _bounded_pow,
 }
 _CMPOPS: dict[type, Callable[[Any, Any], Any]] = {
@@ -172,6 +228,15 @@ _UNOPS: dict[type, Callable[[Any], Any]] = {
     ast.UAdd: operator.pos,
     ast.Not: operator.not_,
 }
+
+
+def _sized(value: Any) -> Any:
+    """A list, tuple or dict literal's value, refused when nested containers make it too
+    large (``[x, x]`` in a loop doubles each time). Flat literals cost one scan."""
+    items = value.values() if isinstance(value, dict) else value
+    if any(isinstance(x, _CONTAINERS) for x in items):
+        check_size(value)
+    return value
 
 
 def _get_field(obj: Any, name: str) -> Any:
@@ -318,12 +383,12 @@ class _Compiler:
     def c_List(self, node: ast.List) -> tuple[Evaluator, bool]:
         parts = [self.compile(e) for e in node.elts]
         fns = [p[0] for p in parts]
-        return (lambda ctx: [f(ctx) for f in fns]), all(p[1] for p in parts)
+        return (lambda ctx: _sized([f(ctx) for f in fns])), all(p[1] for p in parts)
 
     def c_Tuple(self, node: ast.Tuple) -> tuple[Evaluator, bool]:
         parts = [self.compile(e) for e in node.elts]
         fns = [p[0] for p in parts]
-        return (lambda ctx: tuple(f(ctx) for f in fns)), all(p[1] for p in parts)
+        return (lambda ctx: _sized(tuple(f(ctx) for f in fns))), all(p[1] for p in parts)
 
     def c_Dict(self, node: ast.Dict) -> tuple[Evaluator, bool]:
         if any(k is None for k in node.keys):
@@ -332,7 +397,7 @@ class _Compiler:
         vals = [self.compile(v) for v in node.values]
         pairs = [(k[0], v[0]) for k, v in zip(keys, vals, strict=True)]
         const = all(k[1] for k in keys) and all(v[1] for v in vals)
-        return (lambda ctx: {k(ctx): v(ctx) for k, v in pairs}), const
+        return (lambda ctx: _sized({k(ctx): v(ctx) for k, v in pairs})), const
 
     def c_Subscript(self, node: ast.Subscript) -> tuple[Evaluator, bool]:
         if isinstance(node.slice, ast.Slice):
@@ -412,7 +477,9 @@ def compile_expr(source: Any, env: ExprEnv, *, file: str | None = None, line: in
     if not text:
         raise ExpressionError("empty expression", file=file, line=line)
     try:
-        tree = ast.parse(text, mode="eval")
+        with warnings.catch_warnings():  # "invalid decimal literal" etc. would go to stderr
+            warnings.simplefilter("ignore")
+            tree = ast.parse(text, mode="eval")
     except SyntaxError as exc:
         raise ExpressionError(f"in expression {source!r}: syntax error: {exc.msg}", file=file, line=line) from None
     except (RecursionError, MemoryError, ValueError):

@@ -9,7 +9,7 @@ from typing import Any
 from roll_cli.core.errors import EvaluationError
 from roll_cli.core.geometry import Pose, bearing, wrap_angle
 from roll_cli.core.geometry import distance as _distance
-from roll_cli.expr.compiler import MAX_SEQ, Function
+from roll_cli.expr.compiler import MAX_SEQ, Function, size_of
 
 
 def as_pose(v: Any) -> Pose:
@@ -89,6 +89,8 @@ def _len(x: Any) -> int:
 
 
 def _str(x: Any) -> str:
+    if isinstance(x, list | tuple | dict) and size_of(x) > MAX_SEQ:  # before str() builds it
+        raise EvaluationError("string too long")
     s = str(x)
     if len(s) > MAX_SEQ:
         raise EvaluationError("string too long")

@@ -77,6 +77,9 @@ def resolve_learner(path: str, *, file: str | None = None, line: int | None = No
     if not isinstance(cls, type) or not issubclass(cls, BaseEstimator):
         raise SpecError(f"learner {path!r}: {cls_name!r} is not a scikit-learn estimator class in {module}",
                         file=file, line=line)
+    if not callable(getattr(cls, "predict", None)):  # a transformer cannot be cross-validated or called
+        raise SpecError(f"learner {path!r}: {cls_name!r} does not predict (it has no predict method); "
+                        "use a regressor or a classifier", file=file, line=line)
     return cls
 
 
@@ -165,6 +168,14 @@ def load_model(blob: bytes, expected: type | str) -> Any:
         raise ModelRefused(f"the stored model contains untrusted types: {', '.join(bad)}")
     try:
         untrusted = sio.get_untrusted_types(data=blob)
+    except Exception as exc:  # skops raises many kinds on broken archives
+        raise ModelRefused(f"the stored model cannot be loaded: {type(exc).__name__}: {exc}") from None
+    # skops also names what our schema walk cannot see as a type (methods, e.g.
+    # 'sklearn.tree._classes.DecisionTreeRegressor.fit'): each must pass the same check
+    bad = sorted(t for t in untrusted if not _trusted(t, want))
+    if bad:
+        raise ModelRefused(f"the stored model contains untrusted types: {', '.join(bad)}")
+    try:
         model = sio.loads(blob, trusted=untrusted)
     except Exception as exc:  # skops raises many kinds on broken archives
         raise ModelRefused(f"the stored model cannot be loaded: {type(exc).__name__}: {exc}") from None

@@ -45,6 +45,8 @@ from roll_cli.world.base import World
 
 #: Deepest nesting of plan calls (recursion is allowed but bounded).
 MAX_PLAN_DEPTH = 64
+#: Default ``max_tasks``: most tasks one run may begin.
+MAX_TASKS = 100_000
 #: Failure class of a plan call nested deeper than :data:`MAX_PLAN_DEPTH`.
 RECURSION_LIMIT = "recursion-limit"
 #: Failure class of a run that began more than ``max_tasks`` tasks.
@@ -141,7 +143,8 @@ class Interpreter:
             functions of the same name.
         max_sim_time: A run that lasts longer (simulated seconds) fails with ``timeout``.
         max_tasks: A run that begins more tasks fails with ``task-limit`` (guards against
-            loops that never wait).
+            loops that never wait). The default, :data:`MAX_TASKS`, keeps such a run
+            under a few seconds and a few hundred MB (1,000,000 took 45 s and 1.9 GB).
 
     Raises:
         SpecError: the plans use a function nobody supplies, a fluent the world does not
@@ -150,7 +153,7 @@ class Interpreter:
 
     def __init__(self, library: PlanLibrary, world: World, *, listeners: Sequence[PlanListener] = (),
                  functions: Mapping[str, Function] | None = None, max_sim_time: float = 3600.0,
-                 max_tasks: int = 1_000_000) -> None:
+                 max_tasks: int = MAX_TASKS) -> None:
         self.library = library
         self.world = world
         self.listeners: tuple[PlanListener, ...] = tuple(listeners)
@@ -637,6 +640,28 @@ class Interpreter:
         return _ev(step.expr, frame)
 
     # -------------------------------------------------------------------- run
+    def check_call(self, plan_name: str, args: Mapping[str, Any] | None = None) -> Any:
+        """Check that ``plan_name`` exists and takes exactly these arguments, without
+        running anything (stages call it before they write to the store).
+
+        Returns:
+            The plan's definition.
+
+        Raises:
+            SpecError: unknown plan, unknown or missing arguments.
+        """
+        plan = self.library.get(plan_name)
+        values = dict(args or {})
+        unknown = [a for a in values if a not in plan.params]
+        if unknown:
+            raise SpecError(f"plan {plan.name!r} has no parameter(s) {', '.join(map(repr, unknown))} "
+                            f"(its parameters: {', '.join(plan.params) or 'none'})", file=plan.file, line=plan.line)
+        missing = [p for p in plan.required if p not in values]
+        if missing:
+            raise SpecError(f"plan {plan.name!r} needs argument(s) {', '.join(map(repr, missing))}",
+                            file=plan.file, line=plan.line)
+        return plan
+
     def run(self, plan_name: str, args: Mapping[str, Any] | None = None, *, seed: int = 0) -> RunSummary:
         """Run a plan to its end in a freshly reset world.
 
@@ -652,16 +677,8 @@ class Interpreter:
         Raises:
             SpecError: unknown plan, unknown or missing arguments.
         """
-        plan = self.library.get(plan_name)
+        plan = self.check_call(plan_name, args)
         values = dict(args or {})
-        unknown = [a for a in values if a not in plan.params]
-        if unknown:
-            raise SpecError(f"plan {plan.name!r} has no parameter(s) {', '.join(map(repr, unknown))} "
-                            f"(its parameters: {', '.join(plan.params) or 'none'})", file=plan.file, line=plan.line)
-        missing = [p for p in plan.required if p not in values]
-        if missing:
-            raise SpecError(f"plan {plan.name!r} needs argument(s) {', '.join(map(repr, missing))}",
-                            file=plan.file, line=plan.line)
         world = self.world
         world.reset(seed)
         self._reset_run_state()

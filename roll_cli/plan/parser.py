@@ -112,6 +112,9 @@ def _load_files(main: Path) -> tuple[list[str], dict[str, _RawPlan], list[str]]:
                 main_plans.append(name)
         imports: LineList = doc.get("imports", LineList())
         for i, rel in enumerate(imports):
+            if not str(rel).endswith((".yaml", ".yml")):  # never read (and quote) other files
+                raise _err(f"imported plan file {rel!r} must be a .yaml file", file,
+                           imports.lines[i] if i < len(imports.lines) else None)
             target = (path.parent / rel).resolve()
             visit(target, (*stack, path), (file, imports.lines[i] if i < len(imports.lines) else None))
 

@@ -117,10 +117,10 @@ def learn(spec: str | Path, store_url: str) -> LearnResult:
     store = open_store(store_url, create=True)
     try:
         problem, a = problem_on_store(store, spec)
-        upd = update(store, a)
+        upd = update(store, a)  # incremental and idempotent: valid work even if training fails
+        model = train(problem, stored_rows(store, a))
         store.register_spec("learning", problem.name, problem.content_hash,
                             version_text(problem.spec.text, problem.spec.file, (*problem.lineage, problem.content_hash)))
-        model = train(problem, stored_rows(store, a))
         blob = dump_model(model.estimator)
         ls = problem.spec
         meta = {"function": ls.function, "params": list(ls.params), "features": list(ls.features),

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-from typing import Any
 
 from roll_cli.core.enums import DataEvent, TaskStatus
 from roll_cli.core.records import Datum, Experience, RunInfo, Tick
@@ -19,6 +18,8 @@ from roll_cli.plan.listener import PlanListener
 RECORD_ALL = "record-all"
 RECORD_ALL_TEXT = json.dumps({"builtin": RECORD_ALL, "records": "every fluent at every control tick"})
 RECORD_ALL_HASH = hashlib.sha256(RECORD_ALL_TEXT.encode()).hexdigest()
+#: The built-in spec's (kind, name, content hash, text), registered with its runs.
+SPEC_ROW = ("builtin", RECORD_ALL, RECORD_ALL_HASH, RECORD_ALL_TEXT)
 
 
 class RecordAllListener(PlanListener):
@@ -56,6 +57,3 @@ class RecordAllListener(PlanListener):
                            data=tuple(self._data))]
 
 
-def register(store: Any) -> dict[str, int]:
-    """Register the built-in spec in the store; returns the spec-id map for finish_run."""
-    return {RECORD_ALL_HASH: store.register_spec("builtin", RECORD_ALL, RECORD_ALL_HASH, RECORD_ALL_TEXT)}

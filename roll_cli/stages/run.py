@@ -71,14 +71,20 @@ class CollectResult:
 
 
 def execute(session: Session, store: Any, plan_name: str | None, args: dict[str, Any], seeds: Sequence[int], *,
-            listeners: Sequence[PlanListener] = (), automata: Any = None, spec_ids: dict[str, int] | None = None,
+            listeners: Sequence[PlanListener] = (), automata: Any = None,
+            specs: Sequence[tuple[str, str, str, str]] = (),
             on_run: Callable[[RunResult], None] | None = None, store_experiences: bool = True,
             recorders: Sequence[Any] = ()) -> list[RunResult]:
     """Run a plan once per seed, recording each run (and its experiences) in the store.
 
     ``automata`` is the listener whose experiences the run's result reports;
     ``recorders`` are more listeners with ``reset()``/``experiences()`` (the built-in
-    robot path, ``--record-all``) whose experiences are stored too.
+    robot path, ``--record-all``) whose experiences are stored too. ``specs`` are the
+    (kind, name, content hash, text) of the specs behind them, registered in the store.
+
+    Everything is checked first — the plan and its arguments, the fluents and functions
+    the plans and automata name (building the interpreter checks them) — and only then
+    is anything written, so bad input never leaves a row behind.
 
     With ``store_experiences=False`` (evaluation runs, held-out data) the experiences are
     returned but only the run and its task tree are stored.
@@ -90,11 +96,12 @@ def execute(session: Session, store: Any, plan_name: str | None, args: dict[str,
     from roll_cli.plan import Interpreter
 
     plan = plan_name or session.library.default_plan
-    session.library.get(plan)  # unknown plan: SpecError naming the known ones
     all_listeners = [*listeners, *recorders]
     if automata is not None:
         all_listeners.append(automata)
     interp = Interpreter(session.library, session.world, listeners=all_listeners, functions=session.functions)
+    interp.check_call(plan, args)  # unknown plan or arguments: SpecError, before any write
+    spec_ids = {h: store.register_spec(kind, name, h, text) for kind, name, h, text in specs}
     results: list[RunResult] = []
     for seed in seeds:
         for r in (automata, *recorders):
@@ -107,13 +114,18 @@ def execute(session: Session, store: Any, plan_name: str | None, args: dict[str,
         summary = interp.run(plan, args, seed=seed)
         experiences = tuple(automata.experiences()) if automata is not None else ()
         extra = [e for r in recorders for e in r.experiences()]
-        store.finish_run(run_id, summary, [*(experiences if store_experiences else ()), *extra], spec_ids or {},
+        store.finish_run(run_id, summary, [*(experiences if store_experiences else ()), *extra], spec_ids,
                          datetime.now(UTC))
         result = RunResult(run_id=run_id, summary=summary, experiences=experiences)
         results.append(result)
         if on_run is not None:
             on_run(result)
     return results
+
+
+def spec_rows(specs: Sequence[Any]) -> list[tuple[str, str, str, str]]:
+    """(kind, name, content hash, text) of experience specs, for :func:`execute`."""
+    return [("experience", s.name, s.content_hash, s.text) for s in specs]
 
 
 def load_specs(spec_files: Sequence[str | Path], session: Session,
@@ -155,10 +167,9 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
             specs = load_specs(spec_files, session, unknown) if spec_files else []
             if plan_name:
                 session.library.get(plan_name)
-            spec_ids = {s.content_hash: store.register_spec("experience", s.name, s.content_hash, s.text) for s in specs}
             automata = AutomataListener(specs, functions=session.functions, fluents=session.world) if specs else None
             results = execute(session, store, plan_name, dict(args or {}), [seed + i for i in range(runs)],
-                              listeners=listeners, automata=automata, spec_ids=spec_ids, on_run=on_run)
+                              listeners=listeners, automata=automata, specs=spec_rows(specs), on_run=on_run)
             return CollectResult(runs=results, spec_hashes={s.name: s.content_hash for s in specs},
                                  unknown_targets=sorted(set(unknown)))
         finally:
@@ -185,21 +196,20 @@ def run(plan_file: str | Path, store_url: str, *, plan_name: str | None = None, 
         session = open_session(plan_file, world_file=world_file, gui=gui, learned=learned)
         try:
             recorders: list[Any] = []
-            spec_ids: dict[str, int] = {}
+            specs: list[tuple[str, str, str, str]] = []
             if trace:
                 from roll_cli.automata import AutomataListener
 
                 path_spec = load_specs([BUILTIN / "robot_path.yaml"], session)
-                spec_ids.update({s.content_hash: store.register_spec("experience", s.name, s.content_hash, s.text)
-                                 for s in path_spec})
+                specs += spec_rows(path_spec)
                 recorders.append(AutomataListener(path_spec, functions=session.functions, fluents=session.world))
             if record_all:
                 from roll_cli.stages import record_all as ra
 
                 recorders.append(ra.RecordAllListener())
-                spec_ids.update(ra.register(store))
+                specs.append(ra.SPEC_ROW)
             return execute(session, store, plan_name, dict(args or {}), [seed], listeners=listeners,
-                           spec_ids=spec_ids, recorders=recorders)[0]
+                           specs=specs, recorders=recorders)[0]
         finally:
             session.close()
     finally:

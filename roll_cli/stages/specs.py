@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -9,11 +10,12 @@ from roll_cli.core.errors import SpecError
 from roll_cli.spec import detect_kind, load_yaml
 
 
-def validate_file(path: str | Path) -> str:
+def validate_file(path: str | Path, learned: Sequence[str | Path] = ()) -> str:
     """Validate one file against its kind's JSON Schema, then load it fully (names,
     expressions, references), and return its kind.
 
-    Plans are checked against the default kitchen's primitives and functions; experience
+    Plans are checked against the default kitchen's primitives and functions, plus the
+    functions of the ``learned`` learning specs (plans may call them); experience
     specs against the fluents of the default kitchen (plan locals cannot be checked
     without a plan and are checked by ``roll collect``).
 
@@ -26,10 +28,12 @@ def validate_file(path: str | Path) -> str:
     # each kind's loader validates against its JSON Schema (with its own normalisation,
     # e.g. YAML 1.1 reads a bare `on:` key as true in with-retry) and then checks names
     if kind == "plan":
+        from roll_cli.learning import load_learning_spec
         from roll_cli.plan import load_library
 
         prims, fns, _fluents = _kitchen_interface()
-        load_library(path, primitives=prims, functions=tuple(fns))
+        names = [*fns, *(load_learning_spec(f).function for f in learned)]
+        load_library(path, primitives=prims, functions=tuple(names))
     elif kind == "experience":
         from roll_cli.automata import load_experience_spec
 

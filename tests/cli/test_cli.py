@@ -100,8 +100,11 @@ def test_spec_validate_all_shipped_files() -> None:
                                                             "specs/learn/*.yaml", "plans/*.yaml", "data/worlds/*.yaml")
                    for p in ROOT.glob(pattern))
     assert len(files) >= 15
-    res = runner.invoke(app, ["spec", "validate", *files])
+    res = runner.invoke(app, ["spec", "validate", *files, "--learned", "specs/learn/navigation_time.yaml"])
     assert res.exit_code == 0, res.output
+    # without the learning spec, the plan that calls the learned function names an unknown function
+    res = runner.invoke(app, ["spec", "validate", "plans/timed_tour.yaml"])
+    assert res.exit_code == 2 and "navigation_time" in res.output
 
 
 def test_spec_validate_schema_violation_names_line(tmp_path: Path) -> None:

@@ -1,0 +1,59 @@
+"""Four ``roll collect`` processes against one store at once: every experience exactly
+once, ids unique, every run complete (SQLite file and PostgreSQL)."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import pytest
+import sqlalchemy as sa
+
+from tests.hardening.consistency import check_consistent, sa_url
+from tests.hardening.helpers import assert_clean_proc, make_project, roll_popen
+
+WORKERS, RUNS, PER_RUN = 4, 8, 6
+
+
+def _four_collects(tmp_path: Path, store: str) -> None:
+    p = make_project(tmp_path)
+    procs = [roll_popen(["collect", "--spec", str(p.spec), "--plan", str(p.plan), "--world", "toy", "--runs",
+                         str(RUNS), "--seed", str(1000 * w), "--store", store, "--json"], cwd=p.root)
+             for w in range(WORKERS)]
+    for proc in procs:
+        try:
+            out, err = proc.communicate(timeout=180)
+        except subprocess.TimeoutExpired:
+            for q in procs:
+                q.kill()
+            pytest.fail("a concurrent collect hung")
+        assert_clean_proc(subprocess.CompletedProcess(proc.args, proc.returncode, out, err))
+        assert proc.returncode == 0, err
+    state = check_consistent(store, per_run=PER_RUN)
+    assert state.complete_runs == WORKERS * RUNS and state.incomplete_runs == 0
+    assert state.experiences == WORKERS * RUNS * PER_RUN
+    eng = sa.create_engine(sa_url(store))
+    try:
+        with eng.connect() as c:
+            ids = [r[0] for r in c.execute(sa.text("select id from experiences"))]
+            assert len(ids) == len(set(ids)) == WORKERS * RUNS * PER_RUN
+            seeds = sorted(r[0] for r in c.execute(sa.text("select seed from runs")))
+            assert seeds == sorted(1000 * w + i for w in range(WORKERS) for i in range(RUNS))
+            # each (run, task) recorded once: no experience written twice
+            dup = c.execute(sa.text("select run_id, task_id, count(*) from experiences group by run_id, task_id "
+                                    "having count(*) > 1")).all()
+            assert not dup
+            (n_specs,) = c.execute(sa.text("select count(*) from specs")).one()
+            assert n_specs == 1  # the same spec registered once, however many processes raced
+    finally:
+        eng.dispose()
+
+
+@pytest.mark.timeout(240)
+def test_four_collects_sqlite(tmp_path: Path) -> None:
+    _four_collects(tmp_path, str(tmp_path / "shared.db"))
+
+
+@pytest.mark.timeout(240)
+def test_four_collects_postgres(tmp_path: Path, pg_url: str) -> None:
+    _four_collects(tmp_path, pg_url)
