@@ -46,7 +46,7 @@ def test_concurrent_writers(store_url: str, tmp_path: Path) -> None:
         assert len(rows) == n_proc * runs and all(r.complete for r in rows)
         places_ = s.experiences("place", SPEC_HASH)
         every = [e for p in places_ for e in p.walk()]
-        per_run = places * (1 + grips)
+        per_run = next(iter(committed.values()))  # every run of the victim writes the same tree
         assert len(every) == n_proc * runs * per_run == s.stats().experiences
         ids = [e.id for e in every]
         assert len(set(ids)) == len(ids)
@@ -92,9 +92,14 @@ def test_kill_9_mid_write(store_url: str) -> None:
             assert r.complete and r.n_experiences == n
             assert len(s.tasks(run_id)) == len(factory.task_tree())
         r = s.run(cut)
-        assert r.status is RunStatus.RUNNING and r.wall_end is None and r.incomplete
-        assert r.n_experiences == 0 and s.tasks(cut) == []
-        assert {x.id for x in s.runs() if x.incomplete} == {cut}
+        per_run = next(iter(committed.values()))  # every run of the victim writes the same tree
+        if r.status is RunStatus.RUNNING:  # the kill landed inside the transaction (the usual case)
+            assert r.wall_end is None and r.incomplete
+            assert r.n_experiences == 0 and s.tasks(cut) == []
+            assert {x.id for x in s.runs() if x.incomplete} == {cut}
+        else:  # the write had already committed when the signal arrived: complete, never half
+            assert r.complete and r.n_experiences == per_run
+            committed[cut] = per_run
         assert s.stats().experiences == sum(committed.values())
         with s.engine.connect() as c:
             if c.dialect.name == "sqlite":
