@@ -13,7 +13,7 @@ import sys
 
 def main() -> None:
     """Run every benchmark in turn."""
-    from benchmarks import dispatch_bench, pipeline_bench, sim_bench, store_bench
+    from benchmarks import dispatch_bench, interpreter_bench, pipeline_bench, sim_bench, store_bench
 
     quick = "--quick" in sys.argv
     print("# roll benchmarks (medians over repetitions, min and max; ratios measured side by side)\n")
@@ -21,6 +21,8 @@ def main() -> None:
     sim_bench.main([])
     print("\n## Dispatch", flush=True)
     dispatch_bench.main()
+    print("\n## Interpreter", flush=True)
+    interpreter_bench.main()
     print("\n## Store", flush=True)
     store_bench.main()
     print(flush=True)

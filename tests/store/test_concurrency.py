@@ -46,7 +46,7 @@ def test_concurrent_writers(store_url: str, tmp_path: Path) -> None:
         assert len(rows) == n_proc * runs and all(r.complete for r in rows)
         places_ = s.experiences("place", SPEC_HASH)
         every = [e for p in places_ for e in p.walk()]
-        per_run = next(iter(committed.values()))  # every run of the victim writes the same tree
+        per_run = places * (1 + grips)
         assert len(every) == n_proc * runs * per_run == s.stats().experiences
         ids = [e.id for e in every]
         assert len(set(ids)) == len(ids)
