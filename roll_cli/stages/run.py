@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -113,14 +113,28 @@ def execute(session: Session, store: Any, plan_name: str | None, args: dict[str,
         run_id = store.begin_run(info, datetime.now(UTC))
         summary = interp.run(plan, args, seed=seed)
         experiences = tuple(automata.experiences()) if automata is not None else ()
-        extra = [e for r in recorders for e in r.experiences()]
-        store.finish_run(run_id, summary, [*(experiences if store_experiences else ()), *extra], spec_ids,
-                         datetime.now(UTC))
+        stored = merge_keys([experiences if store_experiences else (), *(r.experiences() for r in recorders)])
+        store.finish_run(run_id, summary, stored, spec_ids, datetime.now(UTC))
         result = RunResult(run_id=run_id, summary=summary, experiences=experiences)
         results.append(result)
         if on_run is not None:
             on_run(result)
     return results
+
+
+def merge_keys(groups: Sequence[Sequence[Experience]]) -> list[Experience]:
+    """Experiences of several listeners of one run, with their keys (unique only within
+    each listener) shifted so that they are unique in the run; parent links move along."""
+    out: list[Experience] = []
+    offset = 0
+    for group in groups:
+        if offset:
+            out.extend(replace(e, key=e.key + offset,
+                               parent_key=None if e.parent_key is None else e.parent_key + offset) for e in group)
+        else:
+            out.extend(group)
+        offset = max((e.key for e in out), default=0)
+    return out
 
 
 def spec_rows(specs: Sequence[Any]) -> list[tuple[str, str, str, str]]:

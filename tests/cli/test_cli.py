@@ -156,3 +156,17 @@ def test_run_records_driven_path_for_world_show(tmp_path: Path) -> None:
     res = runner.invoke(app, ["world", "show", "--run", "1", "--store", str(db), "--out", str(out)])
     assert res.exit_code == 0, res.output
     assert out.stat().st_size > 10_000
+
+
+def test_run_record_all_beside_the_path_trace(tmp_path: Path) -> None:
+    db = tmp_path / "roll.db"
+    res = runner.invoke(app, ["run", "plans/set_table.yaml", "--store", str(db), "--record-all", "--json"])
+    assert res.exit_code == 0, res.output
+    with sqlite3.connect(db) as c:
+        autos = dict(c.execute("select automaton, count(*) from experiences group by automaton").fetchall())
+        (n_fluent_values,) = c.execute(
+            "select count(*) from data_values d join experiences e on d.experience_id = e.id "
+            "where e.automaton = 'record-all'").fetchone()
+        (ticks,) = c.execute("select ticks from runs").fetchone()
+    assert autos == {"record-all": 1, "robot-path": 1}
+    assert n_fluent_values >= ticks * 10  # every fluent (11 of them) at every tick
