@@ -85,7 +85,7 @@ def storage_vs_record_all() -> dict[str, Any]:
     collect([], plan, str(base), seed=1)
     collect([REPO / "specs" / "navigation_time.yaml"], plan, str(nav), seed=1)
     res_all = collect(ALL_SPECS, plan, str(allp), seed=1)
-    run(plan, str(rec), seed=1, record_all=True)
+    run(plan, str(rec), seed=1, record_all=True, trace=False)
     b0 = _db_bytes(base)
     out = {"base_bytes": b0, "navigation_time": _db_bytes(nav) - b0, "all_specs": _db_bytes(allp) - b0,
            "record_all": _db_bytes(rec) - b0}
