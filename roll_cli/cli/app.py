@@ -13,6 +13,7 @@ import typer
 from rich.markup import escape
 
 from roll_cli.cli.common import print_json, store_url, user_errors
+from roll_cli.core.enums import RunStatus
 from roll_cli.core.errors import SpecError
 
 app = typer.Typer(
@@ -82,7 +83,7 @@ def run(
     else:
         console.print(task_tree(result.summary))
         console.print(f"stored as run [bold]{result.run_id}[/] in {escape(store_url(store))}")
-    if str(result.summary.status) != "succeeded":
+    if result.summary.status != RunStatus.SUCCEEDED:
         raise typer.Exit(1)
 
 
@@ -116,7 +117,7 @@ def collect(
     for target in result.unknown_targets:
         console.print(f"[yellow]note:[/] no plan or primitive {escape(repr(target))} in {escape(str(plan))}: "
                       "automata anchored on it record nothing")
-    ok = sum(1 for r in result.runs if str(r.summary.status) == "succeeded")
+    ok = sum(1 for r in result.runs if r.summary.status == RunStatus.SUCCEEDED)
     console.print(f"{len(result.runs)} run(s), {ok} succeeded; stored in {escape(store_url(store))}")
 
 
@@ -259,12 +260,16 @@ def world_show(
     world: WorldOpt = None,
     run_id: Annotated[int | None, typer.Option("--run", help="Draw the robot's driven path of this stored run.")] = None,
     store: StoreOpt = None,
+    json_out: JsonOpt = False,
 ) -> None:
     """Draw a top-down map of a world (furniture, places, objects, a run's path) as PNG."""
     from roll_cli.stages.specs import world_map
 
     path = world_map(world, out, run_id=run_id, store_url=store_url(store) if run_id is not None else None)
-    typer.echo(f"wrote {path}")
+    if json_out:
+        print_json({"out": str(path), "world": world, "run": run_id})
+    else:
+        typer.echo(f"wrote {path}")
 
 
 def _mount_behaviour() -> None:

@@ -31,15 +31,23 @@ def user_errors(fn: F) -> F:
         try:
             return fn(*args, **kwargs)
         except RollError as exc:
-            from rich.console import Console
-            from rich.text import Text
-
-            # the message is plain text: file names and expressions may contain [ ] or :x:
-            Console(stderr=True, highlight=False, soft_wrap=True, emoji=False).print(
-                Text.assemble(("error:", "bold red"), " ", str(exc)))
-            raise typer.Exit(USER_ERROR_EXIT) from None
+            _error(str(exc))
+        except OSError as exc:  # an --out that cannot be written, a full disk, ...
+            where = f"{exc.filename}: " if exc.filename else ""
+            _error(f"{where}{exc.strerror or exc}")
 
     return wrapper  # type: ignore[return-value]
+
+
+def _error(message: str) -> None:
+    """Print one plain-text error line on stderr and exit with code 2 (the message may
+    hold file names and expressions with [ ] or :x:, so it is never read as markup)."""
+    from rich.console import Console
+    from rich.text import Text
+
+    Console(stderr=True, highlight=False, soft_wrap=True, emoji=False).print(
+        Text.assemble(("error:", "bold red"), " ", message))
+    raise typer.Exit(USER_ERROR_EXIT)
 
 
 def print_json(data: Any) -> None:

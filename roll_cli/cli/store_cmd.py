@@ -11,6 +11,7 @@ from typing import Annotated, Any
 import typer
 
 from roll_cli.cli.common import print_json, store_url, user_errors
+from roll_cli.core.errors import SpecError
 
 store_app = typer.Typer(
     help="Inspect, export, prune and migrate the experience store (SQLite file or PostgreSQL URL).",
@@ -182,14 +183,19 @@ def export_cmd(automaton: Annotated[str, typer.Option("--automaton", "-a", help=
                fmt: Annotated[str, typer.Option("--format", "-f", help="csv, jsonl or parquet (needs pyarrow).")] = "csv",
                out: Annotated[str | None, typer.Option("--out", "-o", help="Output file [default: stdout].")] = None,
                spec_hash: Annotated[str | None, typer.Option("--spec-hash", help="Spec version [default: newest].")] = None,
-               store: StoreOpt = None) -> None:
-    """Export one row per activation of an automaton (columns datum@event)."""
+               store: StoreOpt = None, json_out: JsonOpt = False) -> None:
+    """Export one row per activation of an automaton (columns datum@event). With --out and
+    --json, the summary (file, rows, columns) is printed as JSON."""
     import sys
 
     from roll_cli.stages import store_admin
 
+    if json_out and out is None:
+        raise SpecError("--json summarises an export to a file: give --out (without it the rows go to stdout)")
     res = store_admin.export(store_url(store), automaton, fmt, out, spec_hash=spec_hash, stdout=sys.stdout)
-    if res["out"] is not None:
+    if json_out:
+        print_json({"out": res["out"], "rows": res["rows"], "columns": list(res["columns"])})
+    elif res["out"] is not None:
         from rich.console import Console
 
         Console(stderr=True, highlight=False).print(f"wrote {res['rows']} rows x {len(res['columns'])} columns "

@@ -47,6 +47,3 @@ class StoreError(RollError):
 class LearningError(RollError):
     """A learning problem cannot be trained (too little data, bad learner, ...)."""
 
-
-class NotBuiltError(RollError):
-    """A stage or command that this version does not provide yet."""

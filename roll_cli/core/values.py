@@ -38,8 +38,8 @@ def encode_value(value: Any) -> tuple[ValueKind, float | None, str | None]:
         return ValueKind.BOOL, 1.0 if value else 0.0, None
     if isinstance(value, int | float):
         f = float(value)
-        if math.isnan(f) or math.isinf(f):
-            return ValueKind.JSON, None, json.dumps(repr(f))
+        if math.isnan(f) or math.isinf(f):  # JSON's NaN/Infinity read back as floats
+            return ValueKind.JSON, None, json.dumps(f)
         return ValueKind.NUM, f, None
     if isinstance(value, str):
         return ValueKind.STR, None, value

@@ -187,13 +187,13 @@ def compare(file: str | Path, plan_file: str | Path, runs: int, store_url: str, 
             raise SpecError(f"no spec under {', '.join(SPEC_DIRS)}/ has the content hash {h} of the spec that "
                             f"recorded {automaton!r}; give it with --spec FILE")
         spec_file = found
+    pred = simulate(model, sim_runs, seed=seed, sampler=sampler)  # bad sampler or model: before any run
     res = collect([spec_file], plan_file, store_url, plan_name=plan_name, runs=runs, seed=seed,
                   world_file=world_file, args=args)
     observed = [a for r in res.runs for a in activations_from_experiences(r.experiences, automaton, r.run_id)]
     if not observed:
         raise LearningError(f"the {runs} run(s) of {plan_file} recorded no {automaton!r} activation "
                             f"(spec {spec_file})")
-    pred = simulate(model, sim_runs, seed=seed, sampler=sampler)
     durs = [a.t_end - a.t_begin for a in observed if a.t_end is not None]
     cal = calibration(pred, durs, [outcome_category(a.outcome, a.failure_class) for a in observed])
     spec_hash = next(iter(res.spec_hashes.values()), None)

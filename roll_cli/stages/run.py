@@ -4,13 +4,15 @@ record runs, task trees and experiences in the store."""
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from roll_cli.core.enums import TaskKind
+from roll_cli.core.enums import TaskKind, TaskStatus
+from roll_cli.core.errors import RollError
 from roll_cli.core.records import Experience, RunSummary
 from roll_cli.plan.listener import PlanListener
 from roll_cli.stages.session import Session, open_session
@@ -59,7 +61,7 @@ class CollectResult:
                 c = out.setdefault(e.automaton, {"activations": 0, "data": 0, "failures": 0})
                 c["activations"] += 1
                 c["data"] += len(e.data)
-                c["failures"] += 1 if str(e.outcome) == "failed" else 0
+                c["failures"] += 1 if e.outcome == TaskStatus.FAILED else 0
         return dict(sorted(out.items()))
 
     def to_json(self) -> dict[str, Any]:
@@ -67,6 +69,7 @@ class CollectResult:
         return {
             "runs": [r.to_json() for r in self.runs],
             "experiences": {k: v["activations"] for k, v in self.counts().items()},
+            "unknown_targets": self.unknown_targets,
         }
 
 
@@ -170,10 +173,8 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
     before the first run, so bad input never half-writes to the store.
     """
     from roll_cli.automata import AutomataListener
-    from roll_cli.store import open_store
 
-    store = open_store(store_url, create=True)
-    try:
+    with open_for_writing(store_url) as store:
         learned = learned_functions_for(store, learned_specs)
         session = open_session(plan_file, world_file=world_file, learned=learned)
         try:
@@ -188,8 +189,6 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
                                  unknown_targets=sorted(set(unknown)))
         finally:
             session.close()
-    finally:
-        store.close()
 
 
 def run(plan_file: str | Path, store_url: str, *, plan_name: str | None = None, seed: int = 0,
@@ -202,10 +201,7 @@ def run(plan_file: str | Path, store_url: str, *, plan_name: str | None = None, 
     ``roll world show --run``). With ``record_all`` every fluent is also logged at every
     tick (see :mod:`roll_cli.stages.record_all`).
     """
-    from roll_cli.store import open_store
-
-    store = open_store(store_url, create=True)
-    try:
+    with open_for_writing(store_url) as store:
         learned = learned_functions_for(store, learned_specs)
         session = open_session(plan_file, world_file=world_file, gui=gui, learned=learned)
         try:
@@ -226,6 +222,38 @@ def run(plan_file: str | Path, store_url: str, *, plan_name: str | None = None, 
                            specs=specs, recorders=recorders)[0]
         finally:
             session.close()
+
+
+def _sqlite_file(store_url: str) -> Path | None:
+    """The file of a SQLite store given as a path or a ``sqlite:///`` URL."""
+    if "://" not in store_url:
+        return Path(store_url)
+    if store_url.startswith("sqlite:///") and ":memory:" not in store_url:
+        return Path(store_url[len("sqlite:///"):].split("?")[0])
+    return None
+
+
+@contextmanager
+def open_for_writing(store_url: str) -> Iterator[Any]:
+    """Open (creating if needed) the store a stage writes to.
+
+    If the command fails with a user error before it stored any run, a SQLite store file
+    that this call created is removed again: bad input leaves nothing behind.
+    """
+    from roll_cli.store import open_store
+
+    path = _sqlite_file(store_url)
+    existed = path is None or path.exists()
+    store = open_store(store_url, create=True)
+    try:
+        yield store
+    except RollError:
+        wrote = bool(store.runs(limit=1)) if not existed else True
+        store.close()
+        if not existed and not wrote and path is not None:
+            for suffix in ("", "-wal", "-shm", "-journal"):
+                Path(f"{path}{suffix}").unlink(missing_ok=True)
+        raise
     finally:
         store.close()
 

@@ -6,7 +6,7 @@ or store anywhere.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -89,7 +89,3 @@ def parse_args_yaml(text: str | None) -> dict[str, Any]:
         raise SpecError("--args must be a YAML mapping, e.g. '{n: 30}'", file="--args")
     return dict(doc)
 
-
-def listener_names(listeners: Sequence[Any]) -> list[str]:
-    """Class names of listeners, for messages."""
-    return [type(x).__name__ for x in listeners]

@@ -73,6 +73,9 @@ def _first_line(exc: BaseException) -> str:
     return text.splitlines()[0] if text else type(exc).__name__
 
 
+#: Advisory lock key (PostgreSQL) that orders experience writers: id order = commit order.
+_PG_WRITE_LOCK = 0x726F6C6C  # "roll"
+
 class ExperienceStore:
     """Runs, task trees, experiences, abstract rows, models and evaluations in SQL.
 
@@ -260,6 +263,10 @@ class ExperienceStore:
         if n == 0:
             return []
         if conn.dialect.name == "postgresql":
+            # Writers take ids in turn and hold the lock to their commit, so ids become
+            # visible in increasing order, as on SQLite: incremental readers (abstraction
+            # watermarks, `after_id`) never skip an experience that commits late.
+            conn.execute(sa.text("SELECT pg_advisory_xact_lock(:k)"), {"k": _PG_WRITE_LOCK})
             got = conn.execute(sa.text("SELECT nextval(pg_get_serial_sequence('experiences', 'id')) "
                                        "FROM generate_series(1, :n)"), {"n": n}).scalars().all()
             return sorted(int(i) for i in got)

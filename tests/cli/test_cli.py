@@ -18,6 +18,12 @@ ROOT = Path(__file__).resolve().parents[2]
 runner = CliRunner()
 
 
+@pytest.fixture(autouse=True)
+def _in_repo(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The commands below name the shipped plans and specs relative to the repository."""
+    monkeypatch.chdir(ROOT)
+
+
 def roll(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "roll_cli.cli.app", *args], cwd=cwd, capture_output=True,
                           text=True, timeout=300)

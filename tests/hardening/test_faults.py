@@ -288,7 +288,13 @@ def test_postgres_goes_away_mid_collect(tmp_path: Path, pg_url: str) -> None:
     proxy = CuttableProxy()
     via_proxy = pg_url.replace("127.0.0.1:5432", f"127.0.0.1:{proxy.port}")
     proc = roll_popen(_collect_args(p, via_proxy, 400, seed=50), cwd=p.root)
-    time.sleep(2.5)
+    # cut once at least one run went through the proxy and committed (polling, not a fixed
+    # sleep, so a slow machine does not make the test flaky)
+    deadline = time.monotonic() + 120
+    while check_consistent(pg_url, per_run=PER_RUN).complete_runs <= before.complete_runs:
+        assert proc.poll() is None, "collect ended before the cut"
+        assert time.monotonic() < deadline, "no run committed through the proxy within 120 s"
+        time.sleep(0.2)
     assert proc.poll() is None, "collect ended before the cut"
     proxy.cut()
     try:

@@ -77,7 +77,7 @@ def test_experience_round_trip_all_kinds(store: ExperienceStore) -> None:
         for got, want in zip(root.data, src.data, strict=True):
             assert (got.name, got.event, got.t, got.seq) == (want.name, want.event, want.t, want.seq)
             if isinstance(want.value, float) and math.isnan(want.value):
-                assert got.value == "nan"  # NaN is kept as JSON text (encode_value)
+                assert isinstance(got.value, float) and math.isnan(got.value)  # NaN survives as a float
             else:
                 assert got.value == want.value and type(got.value) is type(want.value) or (
                     isinstance(want.value, int) and got.value == float(want.value))
