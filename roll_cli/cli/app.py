@@ -12,7 +12,7 @@ from typing import Annotated, Any
 import typer
 from rich.markup import escape
 
-from roll_cli.cli.common import print_json, store_url, user_errors
+from roll_cli.cli.common import JsonOpt, StoreOpt, print_json, store_url, user_errors
 from roll_cli.core.enums import RunStatus
 from roll_cli.core.errors import SpecError
 
@@ -44,8 +44,6 @@ try:
 except ImportError:  # pragma: no cover - only while the store CLI is missing
     pass
 
-StoreOpt = Annotated[str | None, typer.Option("--store", help="SQLAlchemy URL or SQLite path (env ROLL_STORE; default data/roll.db)")]
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as JSON.")]
 WorldOpt = Annotated[str | None, typer.Option("--world", help="World layout file (default data/worlds/kitchen.yaml), or 'toy'.")]
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the (first) run.")]
 PlanNameOpt = Annotated[str | None, typer.Option("--plan-name", help="Plan to run (default: the file's first plan).")]

@@ -7,7 +7,7 @@ import json
 import os
 import sys
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
 import typer
 
@@ -16,6 +16,11 @@ from roll_cli.core.errors import USER_ERROR_EXIT, RollError
 F = TypeVar("F", bound=Callable[..., Any])
 
 DEFAULT_STORE = "data/roll.db"
+
+#: The options every command with a store or a result shares.
+StoreOpt = Annotated[str | None, typer.Option("--store", help="SQLAlchemy URL or SQLite path "
+                                              "(env ROLL_STORE; default data/roll.db)")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as JSON.")]
 
 
 def store_url(store: str | None) -> str:

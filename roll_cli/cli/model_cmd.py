@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
-from roll_cli.cli.common import print_json, store_url, user_errors
+from roll_cli.cli.common import JsonOpt, StoreOpt, print_json, store_url, user_errors
 
 model_app = typer.Typer(
     help="Probabilistic hierarchical hybrid automata (PHHA): learn one from stored experiences "
@@ -16,8 +16,6 @@ model_app = typer.Typer(
     no_args_is_help=False,
 )
 
-StoreOpt = Annotated[str | None, typer.Option("--store", help="SQLAlchemy URL or SQLite path (env ROLL_STORE; default data/roll.db)")]
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as JSON.")]
 
 
 def _node_table(model: dict[str, Any]) -> Any:

@@ -10,7 +10,7 @@ from typing import Annotated, Any
 
 import typer
 
-from roll_cli.cli.common import print_json, store_url, user_errors
+from roll_cli.cli.common import JsonOpt, StoreOpt, print_json, store_url, user_errors
 from roll_cli.core.errors import SpecError
 
 store_app = typer.Typer(
@@ -18,9 +18,6 @@ store_app = typer.Typer(
     no_args_is_help=True,
 )
 
-StoreOpt = Annotated[str | None, typer.Option("--store", help="SQLAlchemy URL or SQLite path "
-                                              "[env ROLL_STORE; default data/roll.db]")]
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as JSON.")]
 
 _STYLE = {"succeeded": "green", "failed": "red", "cancelled": "yellow", "running": "cyan", "error": "red"}
 

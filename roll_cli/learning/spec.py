@@ -11,6 +11,7 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
+from roll_cli.core.durations import parse_duration as _parse_duration
 from roll_cli.core.errors import SpecError
 from roll_cli.spec.loader import line_of, load_yaml
 from roll_cli.spec.schemas import validate
@@ -21,8 +22,6 @@ DEFAULT_MIN_ROWS = 10
 DEFAULT_CV_FOLDS = 5
 
 _FUNCTION_RE = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*\((.*)\)\s*$")
-_DURATION_RE = re.compile(r"^\s*([0-9]+(?:\.[0-9]+)?)\s*(s|m|min|h|d|w)?\s*$")
-_UNITS = {None: 1.0, "s": 1.0, "m": 60.0, "min": 60.0, "h": 3600.0, "d": 86400.0, "w": 604800.0}
 
 
 class Output(StrEnum):
@@ -87,16 +86,10 @@ class LearningSpec:
 
 def parse_duration(v: Any, *, file: str, line: int | None) -> float:
     """Seconds from a number or a text such as ``90``, ``30min``, ``12h``, ``7d``."""
-    if isinstance(v, bool):
-        raise SpecError("a duration must be a number of seconds or text like '7d'", file=file, line=line)
-    if isinstance(v, int | float):
-        secs = float(v)
-    else:
-        m = _DURATION_RE.match(str(v))
-        if not m:
-            raise SpecError(f"bad duration {v!r}: use seconds or a number with s, min, h, d or w", file=file,
-                            line=line)
-        secs = float(m.group(1)) * _UNITS[m.group(2)]
+    try:
+        secs = _parse_duration(v)
+    except ValueError as exc:
+        raise SpecError(str(exc), file=file, line=line) from None
     if secs <= 0:
         raise SpecError("a half-life must be positive", file=file, line=line)
     return secs

@@ -147,24 +147,18 @@ class StoreModelSource:
 
     def __init__(self, store: Any) -> None:
         self.store = store
-        self._blob: dict[tuple[str, int], bytes] = {}
 
     def latest_version(self, name: str, code_hash: str) -> int | None:
-        """Newest version of ``name`` with ``code_hash``; ``None`` if there is none."""
-        row = self.store.latest_model(name)
-        if row is None:
-            return None
-        if row.meta.get("code_hash") != code_hash:
-            row = next((r for r in self.store.models(name) if r.meta.get("code_hash") == code_hash), None)
-            if row is None:
-                return None
-        self._blob = {(name, row.version): row.blob}
-        return int(row.version)
+        """Newest version of ``name`` with ``code_hash``; ``None`` if there is none. Reads
+        versions and metadata only, never the model blobs."""
+        for version, meta in self.store.model_versions(name):
+            if meta.get("code_hash") == code_hash:
+                return version
+        return None
 
     def blob(self, name: str, version: int) -> bytes:
-        """The skops bytes of one version."""
-        b = self._blob.get((name, version))
-        return b if b is not None else self.store.model(name, version).blob
+        """The skops bytes of one version (the learned function caches the model it loads)."""
+        return bytes(self.store.model(name, version).blob)
 
 
 def learned_functions_on_store(store: Any, learned_specs: Sequence[str | Path],

@@ -15,12 +15,10 @@ from enum import StrEnum
 from pathlib import Path
 from typing import IO, Any
 
+from roll_cli.core.durations import parse_duration as _parse_duration
 from roll_cli.core.errors import RollError, StoreError
 from roll_cli.core.geometry import Pose
 from roll_cli.core.values import to_plain
-
-_UNITS = {"w": 7 * 86400, "d": 86400, "h": 3600, "m": 60, "s": 1}
-_DURATION = re.compile(r"(\d+(?:\.\d+)?)\s*([wdhms])")
 
 
 class ExportFormat(StrEnum):
@@ -32,16 +30,16 @@ class ExportFormat(StrEnum):
 
 
 def parse_duration(text: str) -> timedelta:
-    """Parse ``7d``, ``12h``, ``30m``, ``45s``, ``2w`` or combinations such as ``1d12h``.
+    """Parse ``7d``, ``12h``, ``30m``, ``45s``, ``2w`` or combinations such as ``1d12h``
+    (:func:`roll_cli.core.durations.parse_duration`).
 
     Raises:
         RollError: The text is not such a duration.
     """
-    t = text.strip().lower()
-    parts = _DURATION.findall(t)
-    if not t or _DURATION.sub("", t).strip() or not parts:
-        raise RollError(f"not a duration: {text!r} (use e.g. 7d, 12h, 30m, 45s, 2w, 1d12h)")
-    return timedelta(seconds=sum(float(n) * _UNITS[u] for n, u in parts))
+    try:
+        return timedelta(seconds=_parse_duration(text))
+    except ValueError as exc:
+        raise RollError(str(exc)) from None
 
 
 @contextmanager

@@ -658,6 +658,14 @@ class ExperienceStore:
                              .order_by(models.c.version.desc()).limit(1)).first()
         return None if r is None else _model_row(r)
 
+    def model_versions(self, name: str) -> list[tuple[int, dict[str, Any]]]:
+        """(version, meta) of every version of a model, newest first, without the blobs:
+        the cheap question a learned function asks before each call."""
+        with self._read() as conn:
+            rows = conn.execute(sa.select(models.c.version, models.c.meta).where(models.c.name == name)
+                                .order_by(models.c.version.desc())).all()
+        return [(int(v), dict(m or {})) for v, m in rows]
+
     def model(self, name: str, version: int) -> ModelRow:
         """One model version; :class:`StoreError` if there is none."""
         with self._read() as conn:
