@@ -124,7 +124,10 @@ def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, pl
         evaluation_name: Name the evaluation is stored under (default: the models' names).
 
     Raises:
-        SpecError, LearningError, StoreError: bad input; nothing is written then.
+        SpecError, LearningError, StoreError: bad input (specs, models, plan, baselines),
+            found before any run, and nothing is written then. A plan whose runs record
+            no task of the learning problem's automaton raises LearningError after the
+            runs: those runs are complete and stay stored as runs (not as experience).
     """
     from roll_cli.automata import AutomataListener
     from roll_cli.learning import predict_rows
