@@ -17,7 +17,9 @@ from roll_cli.expr import STDLIB, ExprEnv, compile_expr
 ENV = ExprEnv(functions=STDLIB, names=None, lookup=lambda ctx, name: ctx[name])
 CTX = {"x": 1, "s": "abc", "xs": [1, 2, 3], "d": {"a": 1}}
 #: Each adversarial expression must finish within this (seconds) and this many bytes.
-TIME_LIMIT = 0.5
+#: It detects a hang or a blow-up (unbounded ones took 7 s to forever), not speed: each
+#: finishes in under 2 ms; the margin keeps a loaded CI machine from failing it.
+TIME_LIMIT = 2.0
 MEMORY_LIMIT = 16 * 1024 * 1024
 
 ADVERSARIAL = [

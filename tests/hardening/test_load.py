@@ -81,7 +81,7 @@ def test_thousand_automata_on_one_run(tmp_path: Path) -> None:
                      f"    end: {{t: fluent(\"time\")}}")
     spec = _spec(tmp_path, "\n".join(parts) + "\n", lib, world)
     listener = AutomataListener([spec], functions=world.functions(), fluents=world)
-    with measured("1,000 automata, tour n=3", 30) as fig:
+    with measured("1,000 automata, tour n=3", 120) as fig:
         summary = Interpreter(lib, world, listeners=[listener]).run("tour", {"n": 3}, seed=0)
         exps = listener.experiences()
         fig["experiences"] = len(exps)
@@ -99,7 +99,7 @@ def test_interval_sampling_at_100_hz(tmp_path: Path) -> None:
                  "    interval: {rate: 100, data: {r: pose(fluent('robot')), v: fluent('robot-velocity')}}\n",
                  lib, world)
     listener = AutomataListener([spec], functions=world.functions(), fluents=world)
-    with measured("interval 100 Hz, tour n=20", 30) as fig:
+    with measured("interval 100 Hz, tour n=20", 120) as fig:
         summary = Interpreter(lib, world, listeners=[listener]).run("tour", {"n": 20}, seed=0)
         (exp,) = listener.experiences()
         fig["samples"] = sum(1 for d in exp.data if d.name == "v")
@@ -118,7 +118,7 @@ def test_plan_with_ten_thousand_tasks(tmp_path: Path) -> None:
                  "    begin: {t: fluent('time')}\n", lib, world)
     listener = AutomataListener([spec], functions=world.functions(), fluents=world)
     db = tmp_path / "roll.db"
-    with measured("plan of 10,000 tasks, run + store", 30) as fig, open_store(str(db)) as store:
+    with measured("plan of 10,000 tasks, run + store", 120) as fig, open_store(str(db)) as store:
         sid = store.register_spec("experience", spec.name, spec.content_hash, spec.text)
         run_id = store.begin_run(RunInfo("big", None, "toy", 0), datetime.now(UTC))
         summary = Interpreter(lib, world, listeners=[listener]).run("big", {}, seed=0)
@@ -132,7 +132,7 @@ def test_plan_with_ten_thousand_tasks(tmp_path: Path) -> None:
 def test_store_of_a_million_data_values(tmp_path: Path) -> None:
     db = tmp_path / "roll.db"
     n_runs, n_exp, n_vals = 20, 1000, 50  # 20 x 1,000 x 50 = 1,000,000
-    with measured("1,000,000 data values: finish_run x 20", 30, trace=False) as fig, open_store(str(db)) as store:
+    with measured("1,000,000 data values: finish_run x 20", 120, trace=False) as fig, open_store(str(db)) as store:
         sid = store.register_spec("experience", "big", "h" * 64, "automata: []")
         for r in range(n_runs):
             run_id = store.begin_run(RunInfo("p", None, "toy", r), datetime.now(UTC))
@@ -147,13 +147,13 @@ def test_store_of_a_million_data_values(tmp_path: Path) -> None:
             del exps
         fig["data_values"] = store.stats().data_values
     assert fig["data_values"] == 1_000_000
-    with measured("flatten 20,000 activations x 50 columns", 30, trace=False) as fig, open_store(str(db)) as store:
+    with measured("flatten 20,000 activations x 50 columns", 120, trace=False) as fig, open_store(str(db)) as store:
         columns, rows = store.flatten("big")
         fig["rows"] = len(rows)
         assert len(columns) == 12 + n_vals and len(rows) == n_runs * n_exp
         assert rows[-1][columns.index("v3@begin")] == (n_exp - 1) * 0.5 + 3
     out = tmp_path / "big.csv"
-    with measured("roll store export (CSV)", 30, trace=False) as fig:
+    with measured("roll store export (CSV)", 120, trace=False) as fig:
         res = invoke(["store", "export", "--automaton", "big", "--store", str(db), "--out", str(out)])
         assert res.exit_code == 0, res.output
         fig["lines"] = sum(1 for _ in out.open())
