@@ -9,7 +9,9 @@ decisions behind it.
 from __future__ import annotations
 
 import json
+import os
 import socket
+import sqlite3
 from collections import defaultdict
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -951,22 +953,54 @@ def open_store(url_or_path: str, *, create: bool = True, upgrade: bool = False) 
     if not create:
         what = "no store here" if state is FileState.MISSING else "an empty file, not an initialized store"
         raise StoreError(f"{what} (`roll store init` creates one)", file=str(target.path))
+    created = False
     with _creation_lock(target.path):
-        inspect_sqlite_file(target.path)  # again, under the lock: another process may have made it
-        return _open(target, create=create, upgrade=upgrade)
+        # again, under the lock: another process may have made it meanwhile
+        if inspect_sqlite_file(target.path) is not FileState.OURS:
+            _create_atomically(target)
+            created = True
+    store = _open(target, create=create, upgrade=upgrade)
+    if created:
+        store.opened_at_revision = None  # it was new
+    return store
+
+
+def _create_atomically(target: Target) -> None:
+    """Initialize a new SQLite store under a temporary name in the same directory (schema,
+    WAL mode), then move it into place: no process ever opens a half-made store file.
+
+    It also keeps a POSIX rule from biting: closing *any* descriptor of a file drops all
+    of the process's record locks on it, SQLite's included. The former creation lock
+    (``flock`` on a descriptor of the store file, closed after the store was opened) did
+    that, and a concurrent writer then lost its runs (found by the four-collector
+    hardening test, about one run in six under load). Now no descriptor of the store
+    file is opened or closed beside SQLite's own.
+    """
+    path = target.path
+    assert path is not None
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.creating")
+    for suffix in ("", "-wal", "-shm", "-journal"):
+        Path(f"{tmp}{suffix}").unlink(missing_ok=True)
+    try:
+        _open(Target(target.url.set(database=str(tmp)), tmp), create=True, upgrade=False).close()
+        con = sqlite3.connect(tmp)
+        try:  # fold the WAL into the file before it moves
+            con.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+        finally:
+            con.close()  # closed before the move: no descriptor of the file outlives this
+        os.replace(tmp, path)  # atomic; only an empty file (or none) is replaced, under the lock
+    finally:
+        for suffix in ("", "-wal", "-shm", "-journal"):
+            Path(f"{tmp}{suffix}").unlink(missing_ok=True)
 
 
 @contextmanager
 def _creation_lock(path: Path) -> Iterator[None]:
-    """Serialize processes that create the same new SQLite store at once.
-
-    SQLite cannot switch a file that another process is initializing to WAL mode
-    (``database is locked``), so creators take an exclusive ``flock`` on the (new, empty)
-    file itself; SQLite's own locks are POSIX record locks and do not interfere.
-    """
+    """Serialize processes that create the same new SQLite store at once: an exclusive
+    ``flock`` on the store's directory (the store file itself does not exist yet)."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fh = path.open("ab")  # creates the empty file; never truncates
+        fh = os.open(path.parent, os.O_RDONLY)
     except OSError as exc:
         raise StoreError(f"cannot create the store: {exc.strerror or exc}", file=str(path)) from None
     try:
@@ -975,13 +1009,13 @@ def _creation_lock(path: Path) -> Iterator[None]:
         except ImportError:  # pragma: no cover - not POSIX
             yield
             return
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        fcntl.flock(fh, fcntl.LOCK_EX)
         try:
             yield
         finally:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+            fcntl.flock(fh, fcntl.LOCK_UN)
     finally:
-        fh.close()
+        os.close(fh)
 
 
 def _open(target: Target, *, create: bool, upgrade: bool) -> ExperienceStore:
