@@ -37,6 +37,20 @@ WIPE_REACH = 0.8  # m from the robot to the zone's edge
 PERCEIVE_TIME = 0.5  # s for a camera frame and detection
 
 
+def _shapes(shape: str, size: Any, color: Any, cid: int) -> tuple[int, int]:
+    """Collision and visual shape of a furniture piece or an object: a cylinder
+    (diameter, diameter, height) or a box (x, y, z extents)."""
+    if shape == "cylinder":
+        col = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=size[0] / 2, height=size[2], physicsClientId=cid)
+        vis = pb.createVisualShape(pb.GEOM_CYLINDER, radius=size[0] / 2, length=size[2], rgbaColor=color,
+                                   physicsClientId=cid)
+    else:
+        half = [v / 2 for v in size]
+        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=color, physicsClientId=cid)
+    return col, vis
+
+
 def _yaw_of(q: tuple[float, float, float, float]) -> float:
     x, y, z, w = q
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
@@ -121,15 +135,7 @@ class KitchenWorld:
         self._static: dict[str, int] = {}
         self._build_walls()
         for f in L.furniture:
-            if f.shape == "cylinder":
-                col = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=f.size[0] / 2, height=f.size[2],
-                                              physicsClientId=cid)
-                vis = pb.createVisualShape(pb.GEOM_CYLINDER, radius=f.size[0] / 2, length=f.size[2],
-                                           rgbaColor=f.color, physicsClientId=cid)
-            else:
-                half = [s / 2 for s in f.size]
-                col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=cid)
-                vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=f.color, physicsClientId=cid)
+            col, vis = _shapes(f.shape, f.size, f.color, cid)
             self._static[f.name] = pb.createMultiBody(0, col, vis, [f.pose.x, f.pose.y, f.size[2] / 2],
                                                       _quat(f.pose.yaw), physicsClientId=cid)
         s = L.robot.start
@@ -201,15 +207,7 @@ class KitchenWorld:
             c, s = math.cos(fur.pose.yaw), math.sin(fur.pose.yaw)
             x, y = fur.pose.x + c * dx - s * dy, fur.pose.y + s * dx + c * dy
             z = fur.top + o.size[2] / 2
-            if o.shape == "cylinder":
-                col = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=o.size[0] / 2, height=o.size[2],
-                                              physicsClientId=cid)
-                vis = pb.createVisualShape(pb.GEOM_CYLINDER, radius=o.size[0] / 2, length=o.size[2],
-                                           rgbaColor=o.color, physicsClientId=cid)
-            else:
-                half = [v / 2 for v in o.size]
-                col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=cid)
-                vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=o.color, physicsClientId=cid)
+            col, vis = _shapes(o.shape, o.size, o.color, cid)
             bid = pb.createMultiBody(o.mass, col, vis, [x, y, z], _quat(fur.pose.yaw + dyaw), physicsClientId=cid)
             pb.changeDynamics(bid, -1, lateralFriction=0.8, activationState=pb.ACTIVATION_STATE_SLEEP,
                               physicsClientId=cid)
