@@ -1028,12 +1028,35 @@ def _open(target: Target, *, create: bool, upgrade: bool) -> ExperienceStore:
     return ExperienceStore(engine, target, before)
 
 
+def _inspect(engine: sa.Engine, *, locked: bool = False) -> tuple[str | None, set[str]]:
+    """The store's revision and table names.
+
+    Two catalog reads: a concurrent creation can commit between them. With ``locked``
+    (PostgreSQL), they run behind the migration lock, where no creation is in flight.
+    """
+    with engine.connect() as conn:
+        if locked:
+            with conn.begin():
+                migrate.lock_for_migration(conn)
+                names = set(migrate.table_names(conn))
+                rev = migrate.current_revision(conn)
+        else:
+            names = set(migrate.table_names(conn))
+            rev = migrate.current_revision(conn)
+    return rev, names
+
+
 def _prepare(engine: sa.Engine, target: Target, *, create: bool, upgrade: bool) -> str | None:
     """Check (and create or upgrade) the schema; returns the revision found."""
     try:
-        with engine.connect() as conn:
-            rev = migrate.current_revision(conn)
-            names = set(migrate.table_names(conn))
+        rev, names = _inspect(engine)
+        if engine.dialect.name == "postgresql" and ((rev is None and names)
+                                                    or (rev is not None and not MARKER_TABLES <= names)):
+            # Another process may have committed a new schema between the two catalog
+            # reads (found by the four-collector test, about one open in 30 under a
+            # concurrent creation); look again behind the migration lock, which a creator
+            # holds until it commits, so the two reads agree.
+            rev, names = _inspect(engine, locked=True)
         head = migrate.head_revision()
         if rev is None:
             if names:

@@ -57,3 +57,58 @@ def test_four_collects_sqlite(tmp_path: Path) -> None:
 @pytest.mark.timeout(240)
 def test_four_collects_postgres(tmp_path: Path, pg_url: str) -> None:
     _four_collects(tmp_path, pg_url)
+
+
+def _open_at(url: str, start: float) -> str:
+    """Worker: open (and create) the store at wall-clock ``start``; the error text, or ""."""
+    import time
+
+    from roll_cli.core.errors import RollError
+    from roll_cli.store import open_store
+
+    time.sleep(max(0.0, start - time.time()))
+    try:
+        open_store(url, create=True).close()
+    except RollError as exc:
+        return str(exc)
+    return ""
+
+
+@pytest.mark.timeout(240)
+def test_first_opens_race_postgres(pg_available: bool) -> None:
+    """Six processes open one new PostgreSQL schema at staggered instants, 30 times.
+
+    Before the fix one opener in about 30 such trials read the catalog while another
+    process committed the new schema between its two reads, and refused the store as
+    "not a roll store" (seen in CI as a failed four-collector test). This test detects
+    that race with high probability; it cannot prove its absence.
+    """
+    import multiprocessing as mp
+    import random
+    import time
+    import uuid
+
+    from tests.conftest import PG_BASE
+
+    rng = random.Random(7)
+    trials = 30
+    eng = sa.create_engine(PG_BASE)
+    errors: list[str] = []
+    try:
+        with mp.get_context("spawn").Pool(6) as pool:
+            pool.map(abs, range(6))  # workers up before the first trial
+            for _ in range(trials):
+                schema = f"roll_race_{uuid.uuid4().hex[:12]}"
+                with eng.begin() as c:
+                    c.execute(sa.text(f'CREATE SCHEMA "{schema}"'))
+                url = f"{PG_BASE}?options=-csearch_path%3D{schema}"
+                try:
+                    t0 = time.time() + 0.3
+                    errors += [e for e in pool.starmap(_open_at, [(url, t0 + rng.random() * 0.3)
+                                                                 for _ in range(6)]) if e]
+                finally:
+                    with eng.begin() as c:
+                        c.execute(sa.text(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE'))
+    finally:
+        eng.dispose()
+    assert errors == []
