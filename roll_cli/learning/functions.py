@@ -59,6 +59,9 @@ class LearnedFunction:
         self.fallback = fallback
         self._expected = resolve_learner(problem.spec.learner, file=problem.spec.file)
         self._cache: dict[int, Any] = {}
+        #: Versions whose blob was refused, with the reason: a stored version never
+        #: changes, so its refusal is remembered and the blob is not read again.
+        self._refused: dict[int, str] = {}
         #: The model version used by the last call (``None``: the fallback was used).
         self.last_version: int | None = None
 
@@ -77,14 +80,18 @@ class LearnedFunction:
             return None
         est = self._cache.get(version)
         if est is None:
-            try:
-                est = load_model(self.source.blob(p.name, version), self._expected)
-            except LearningError as exc:
+            why = self._refused.get(version)
+            if why is None:
+                try:
+                    est = load_model(self.source.blob(p.name, version), self._expected)
+                except LearningError as exc:
+                    why = self._refused[version] = exc.message
+                except RollError as exc:  # transient (e.g. the store is unreachable): not remembered
+                    raise NoModelError(f"{p.function}(): cannot read model version {version} of {p.name!r}: "
+                                       f"{exc}") from None
+            if why is not None:
                 raise NoModelError(f"{p.function}(): model version {version} of {p.name!r} is refused: "
-                                   f"{exc.message}") from None
-            except RollError as exc:
-                raise NoModelError(f"{p.function}(): cannot read model version {version} of {p.name!r}: "
-                                   f"{exc}") from None
+                                   f"{why}") from None
             self._cache.clear()  # only the newest version is ever used again
             self._cache[version] = est
         return version, est

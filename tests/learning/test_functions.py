@@ -84,12 +84,20 @@ def test_no_model_and_no_fallback_fails_with_no_model(tmp_path) -> None:
 
 
 def test_refused_model_is_a_no_model_failure(tmp_path) -> None:
-    problem, _ = nav_problem(tmp_path)
+    problem, a = nav_problem(tmp_path)
     src = DictModels()
     src.add(problem.name, problem.code_hash, b"\x80\x04 a pickle, say")
     fn = learned_functions([problem], src, FALLBACKS)["nav_time"]
     with pytest.raises(NoModelError, match="refused"):
         fn.fn(None, Pose(0, 0), Pose(1, 1), False)
+    with pytest.raises(NoModelError, match="refused"):  # remembered: the blob is not read again
+        fn.fn(None, Pose(0, 0), Pose(1, 1), False)
+    assert src.loads == 1
+    # a newer, good version is used at once
+    few = train(problem, training_rows(a, random_navs(12, seed=5)))
+    src.add(problem.name, problem.code_hash, dump_model(few.estimator))
+    assert isinstance(fn.fn(None, Pose(0, 0), Pose(1, 1), False), float)
+    assert fn.fn.last_version == 2 and src.loads == 2
 
 
 def test_bad_fallbacks(tmp_path) -> None:
