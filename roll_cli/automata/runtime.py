@@ -32,7 +32,9 @@ Semantics (the contract the tests check; see ``docs/automata.md``):
   :meth:`AutomataListener.experiences` called before the run ended reports them with
   ``t_end = None`` and no end data.
 * A datum whose expression fails at run time is recorded with value ``None`` and an
-  :class:`AutomatonError` is appended to :attr:`AutomataListener.errors`; a failing
+  :class:`AutomatonError` is appended to :attr:`AutomataListener.errors` — the first
+  error of each (spec, automaton, datum, event) only, later ones are counted in
+  :attr:`AutomataListener.error_counts`, so memory stays bounded; a failing
   guard counts as false and a failing condition as not holding (reported once per
   watch). The plan is never disturbed.
 """
@@ -281,6 +283,7 @@ class AutomataListener(PlanListener):
         self._root_fluent = tuple(root_fluent)
         self._initial_fluents = fluents
         self.errors: list[AutomatonError] = []
+        self.error_counts: dict[tuple[str, str, str, DataEvent | None], int] = {}
         self.reset()
 
     # ------------------------------------------------------------------ public API
@@ -290,6 +293,7 @@ class AutomataListener(PlanListener):
         (:meth:`on_run_begin` of a second run does this by itself.)"""
         self.fluents: FluentReader | None = self._initial_fluents
         self.errors = []
+        self.error_counts = {}
         self._key = 0
         self._all: list[_Activation] = []
         self._parent_of: dict[int, int | None] = {}
@@ -613,5 +617,11 @@ class AutomataListener(PlanListener):
             return None
 
     def _error(self, node: _Node, datum: str, event: DataEvent | None, t: float, exc: Exception) -> None:
+        key = (node.file, node.path, datum, event)
+        n = self.error_counts.get(key)
+        if n is not None:  # the first error of each datum is kept, later ones counted
+            self.error_counts[key] = n + 1
+            return
+        self.error_counts[key] = 1
         msg = getattr(exc, "message", None) or f"{type(exc).__name__}: {exc}"
         self.errors.append(AutomatonError(node.file, node.path, datum, event, t, msg))

@@ -67,7 +67,7 @@ def run(
     json_out: JsonOpt = False,
 ) -> None:
     """Run a plan in the world and record the run and its task tree in the store."""
-    from roll_cli.cli.render import SimProgress, console, err_console, task_tree
+    from roll_cli.cli.render import SimProgress, console, err_console, print_warnings, task_tree
     from roll_cli.stages import run as stage
     from roll_cli.stages.session import parse_args_yaml
 
@@ -80,6 +80,7 @@ def run(
         print_json(result.to_json())
     else:
         console.print(task_tree(result.summary))
+        print_warnings(result.summary.listener_errors)
         console.print(f"stored as run [bold]{result.run_id}[/] in {escape(store_url(store))}")
     if result.summary.status != RunStatus.SUCCEEDED:
         raise typer.Exit(1)
@@ -100,7 +101,7 @@ def collect(
     json_out: JsonOpt = False,
 ) -> None:
     """Run a plan N times with experience automata attached; store their experiences."""
-    from roll_cli.cli.render import collect_table, console, progress_bar
+    from roll_cli.cli.render import collect_table, console, print_warnings, progress_bar
     from roll_cli.stages import run as stage
     from roll_cli.stages.session import parse_args_yaml
 
@@ -112,6 +113,7 @@ def collect(
         print_json(result.to_json())
         return
     console.print(collect_table(result.counts()))
+    print_warnings([e for r in result.runs for e in r.summary.listener_errors])
     for target in result.unknown_targets:
         console.print(f"[yellow]note:[/] no plan or primitive {escape(repr(target))} in {escape(str(plan))}: "
                       "automata anchored on it record nothing")
@@ -220,16 +222,31 @@ def spec_validate(
     learned: LearnedOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
-    """Check spec, plan and world files against their JSON Schemas (exit 2 if one is invalid)."""
-    from roll_cli.cli.render import console
+    """Check spec, plan and world files against their JSON Schemas and load them fully
+    (names, expressions, references). Every file is checked; exit 2 if one is invalid."""
+    from rich.text import Text
+
+    from roll_cli.cli.render import console, err_console
+    from roll_cli.core.errors import USER_ERROR_EXIT, RollError
     from roll_cli.stages.specs import validate_file
 
-    results = [validate_file(f, learned or ()) for f in files]
+    results: list[dict[str, Any]] = []
+    for f in files:
+        try:
+            results.append({"file": str(f), "kind": validate_file(f, learned or ()), "ok": True})
+        except RollError as exc:
+            results.append({"file": str(f), "kind": None, "ok": False, "error": str(exc),
+                            "line": exc.line})
     if json_out:
-        print_json([{"file": str(f), "kind": k} for f, k in zip(files, results, strict=True)])
+        print_json(results)
     else:
-        for f, k in zip(files, results, strict=True):
-            console.print(f"[green]ok[/] {escape(str(f))} ({k})")
+        for r in results:
+            if r["ok"]:
+                console.print(f"[green]ok[/] {escape(r['file'])} ({r['kind']})")
+            else:
+                err_console.print(Text.assemble(("error:", "bold red"), " ", r["error"]), soft_wrap=True, emoji=False)
+    if not all(r["ok"] for r in results):
+        raise typer.Exit(USER_ERROR_EXIT)
 
 
 @spec_app.command("show")

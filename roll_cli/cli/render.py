@@ -140,3 +140,16 @@ class SimProgress(PlanListener):
         """Update the status line now and then."""
         if event.index % self.every == 0:
             self.status.update(f"running [bold]{self.plan}[/]: {event.time:7.1f} simulated s, {self.tasks} tasks")
+
+
+def print_warnings(lines: Sequence[str], *, limit: int = 10) -> None:
+    """Listener and automaton errors of runs, on stderr: each distinct line once, at most
+    ``limit`` of them, then how many more."""
+    from rich.markup import escape
+
+    distinct = list(dict.fromkeys(lines))
+    for line in distinct[:limit]:
+        err_console.print(f"[yellow]warning:[/] {escape(line)}")
+    if len(distinct) > limit:
+        err_console.print(f"[yellow]warning:[/] ... and {len(distinct) - limit} more (see roll store show --run ID)")
+

@@ -66,8 +66,8 @@ def validate(doc: Any, kind: str, file: str) -> None:
 
     Raises:
         SpecError: naming the file, the line of the offending value and what is wrong.
-            When there are several errors, the first (by line) is raised and the count
-            of the others is mentioned.
+            When there are several errors, the most relevant is raised first and up to
+            four others follow, by line.
     """
     import jsonschema
 
@@ -81,5 +81,23 @@ def validate(doc: Any, kind: str, file: str) -> None:
     except TypeError:  # its ordering compares paths; a YAML key 0 beside 'goal' cannot be ordered
         best = min(errors, key=lambda e: (len(e.absolute_path), [str(p) for p in e.absolute_path]))
     line = line_of(doc, list(best.absolute_path))
-    more = f" ({len(errors) - 1} more problem(s))" if len(errors) > 1 else ""
+    others = sorted(((line_of(doc, list(e.absolute_path)) or 0, _describe(_deepest(e)))
+                     for e in errors if e is not best), key=lambda x: x[0])
+    more = "".join(f"; also line {ln}: {msg}" if ln else f"; also: {msg}" for ln, msg in others[:_MORE])
+    if len(others) > _MORE:
+        more += f" (and {len(others) - _MORE} more problem(s))"
     raise SpecError(f"schema violation: {_describe(best)}{more}", file=file, line=line)
+
+
+#: How many further schema problems an error message lists after the first.
+_MORE = 4
+
+
+def _deepest(error: Any) -> Any:
+    """The most specific error inside one of jsonschema's (``oneOf`` errors nest)."""
+    import jsonschema
+
+    try:
+        return jsonschema.exceptions.best_match([error])
+    except TypeError:
+        return error

@@ -28,6 +28,12 @@ class RunResult:
     run_id: int
     summary: RunSummary
     experiences: tuple[Experience, ...] = ()
+    #: Automaton data that could not be evaluated in this run (recorded as null): one
+    #: line per (spec, automaton, datum, event), naming them, with the count if repeated.
+    automaton_errors: tuple[str, ...] = ()
+    #: Experiences stored with the run: the automata's, and the built-in recorders'
+    #: (the ``robot-path`` trace of ``roll run``, ``--record-all``).
+    stored_experiences: int = 0
 
     def to_json(self) -> dict[str, Any]:
         """The ``--json`` summary of ``roll run``."""
@@ -41,6 +47,8 @@ class RunResult:
             "tasks_per_primitive": dict(sorted(prims.items())),
             "failure_class": self.summary.failure_class,
             "experiences": len(self.experiences),
+            "stored_experiences": self.stored_experiences,
+            "automaton_errors": list(self.automaton_errors),
         }
 
 
@@ -52,10 +60,13 @@ class CollectResult:
     spec_hashes: dict[str, str] = field(default_factory=dict)
     #: Plans the specs anchor on that the run's library does not have (nothing recorded).
     unknown_targets: list[str] = field(default_factory=list)
+    #: Every automaton of the specs (hierarchical names), recorded or not.
+    automata: tuple[str, ...] = ()
 
     def counts(self) -> dict[str, dict[str, int]]:
-        """Per automaton: activations, data values and failed activations."""
-        out: dict[str, dict[str, int]] = {}
+        """Per automaton (every one of the specs, zero if it recorded nothing):
+        activations, data values and failed activations."""
+        out: dict[str, dict[str, int]] = {a: {"activations": 0, "data": 0, "failures": 0} for a in self.automata}
         for r in self.runs:
             for e in r.experiences:
                 c = out.setdefault(e.automaton, {"activations": 0, "data": 0, "failures": 0})
@@ -70,7 +81,12 @@ class CollectResult:
             "runs": [r.to_json() for r in self.runs],
             "experiences": {k: v["activations"] for k, v in self.counts().items()},
             "unknown_targets": self.unknown_targets,
+            "automaton_errors": self.automaton_errors(),
         }
+
+    def automaton_errors(self) -> list[str]:
+        """The runs' automaton errors, each distinct line once (in first-seen order)."""
+        return list(dict.fromkeys(e for r in self.runs for e in r.automaton_errors))
 
 
 def execute(session: Session, store: Any, plan_name: str | None, args: dict[str, Any], seeds: Sequence[int], *,
@@ -117,12 +133,28 @@ def execute(session: Session, store: Any, plan_name: str | None, args: dict[str,
         summary = interp.run(plan, args, seed=seed)
         experiences = tuple(automata.experiences()) if automata is not None else ()
         stored = merge_keys([experiences if store_experiences else (), *(r.experiences() for r in recorders)])
+        errors = automaton_errors([automata, *recorders])
+        if errors:  # kept with the run, beside the errors of detached listeners
+            summary = replace(summary, listener_errors=(*summary.listener_errors, *errors))
         store.finish_run(run_id, summary, stored, spec_ids, datetime.now(UTC))
-        result = RunResult(run_id=run_id, summary=summary, experiences=experiences)
+        result = RunResult(run_id=run_id, summary=summary, experiences=experiences, automaton_errors=errors,
+                           stored_experiences=len(stored))
         results.append(result)
         if on_run is not None:
             on_run(result)
     return results
+
+
+def automaton_errors(listeners: Sequence[Any]) -> tuple[str, ...]:
+    """One line per automaton datum that failed at run time in the listeners' last run:
+    the spec, the automaton, the datum and event, the first message, and how often."""
+    out: list[str] = []
+    for lst in listeners:
+        counts = getattr(lst, "error_counts", None)
+        for err in getattr(lst, "errors", ()) if counts is not None else ():
+            n = counts.get((err.spec, err.automaton, err.datum, err.event), 1)
+            out.append(f"automaton error: {err}" + (f" ({n} times in this run)" if n > 1 else ""))
+    return tuple(out)
 
 
 def merge_keys(groups: Sequence[Sequence[Experience]]) -> list[Experience]:
@@ -186,7 +218,8 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
             results = execute(session, store, plan_name, dict(args or {}), [seed + i for i in range(runs)],
                               listeners=listeners, automata=automata, specs=spec_rows(specs), on_run=on_run)
             return CollectResult(runs=results, spec_hashes={s.name: s.content_hash for s in specs},
-                                 unknown_targets=sorted(set(unknown)))
+                                 unknown_targets=sorted(set(unknown)),
+                                 automata=tuple(n.path for n in automata.nodes) if automata is not None else ())
         finally:
             session.close()
 
@@ -237,8 +270,9 @@ def _sqlite_file(store_url: str) -> Path | None:
 def open_for_writing(store_url: str) -> Iterator[Any]:
     """Open (creating if needed) the store a stage writes to.
 
-    If the command fails with a user error before it stored any run, a SQLite store file
-    that this call created is removed again: bad input leaves nothing behind.
+    If the command fails (a user error, or any exception) before it stored any run, a
+    SQLite store file that this call created is removed again: bad input leaves nothing
+    behind.
     """
     from roll_cli.store import open_store
 
@@ -247,8 +281,11 @@ def open_for_writing(store_url: str) -> Iterator[Any]:
     store = open_store(store_url, create=True)
     try:
         yield store
-    except RollError:
-        wrote = bool(store.runs(limit=1)) if not existed else True
+    except BaseException:  # user errors, and crashes too (a world that fails to load)
+        try:
+            wrote = bool(store.runs(limit=1)) if not existed else True
+        except RollError:
+            wrote = True  # cannot tell: keep the file
         store.close()
         if not existed and not wrote and path is not None:
             for suffix in ("", "-wal", "-shm", "-journal"):

@@ -6,6 +6,8 @@ or store anywhere.
 
 from __future__ import annotations
 
+import os
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,6 +45,8 @@ def open_world(world_file: str | None, *, gui: bool = False) -> Any:
         from roll_cli.world.toy import ToyWorld
 
         return ToyWorld()
+    if gui and sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise SpecError("--gui needs a display, and DISPLAY is not set (run without --gui, or under xvfb-run)")
     from roll_cli.world.kitchen import load_world
 
     return load_world(world_file, gui=gui)

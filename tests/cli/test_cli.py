@@ -46,6 +46,7 @@ def test_run_json_summary_and_store(tmp_path: Path) -> None:
     assert out["plan"] == "set-the-table" and out["status"] == "succeeded"
     assert out["tasks_per_primitive"]["navigate"] >= 5
     assert out["sim_time"] > 30
+    assert out["experiences"] == 0 and out["stored_experiences"] == 1  # no spec; the robot-path trace
     with sqlite3.connect(db) as c:
         (n_runs,) = c.execute("select count(*) from runs").fetchone()
         (n_tasks,) = c.execute("select count(*) from tasks where run_id = ?", (out["run_id"],)).fetchone()
@@ -61,6 +62,29 @@ def test_collect_json_counts_experiences(tmp_path: Path) -> None:
     out = json.loads(res.stdout)
     assert len(out["runs"]) == 2
     assert out["experiences"]["navigation"] == sum(r["tasks_per_primitive"]["navigate"] for r in out["runs"])
+
+
+def test_collect_reports_run_time_automaton_errors_and_silent_automata(tmp_path: Path) -> None:
+    """A datum that can only fail at run time is named (spec, automaton, datum, event),
+    counted, shown, kept with the run; an automaton that recorded nothing is listed."""
+    spec = tmp_path / "mass.yaml"
+    spec.write_text("automata:\n  - automaton: navm\n    invariant: {plan-execution: navigate}\n"
+                    "    begin: {m: object_mass(local(\"goal\")), ok: 1}\n"
+                    "  - automaton: never\n    invariant: {task-label: no-such-label}\n")
+    db = tmp_path / "roll.db"
+    res = roll("collect", "--spec", str(spec), "--plan", "plans/set_table.yaml", "--store", str(db), "--json")
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert out["experiences"] == {"navm": 7, "never": 0}
+    (err,) = out["automaton_errors"]
+    assert err.startswith(f"automaton error: {spec}: automaton 'navm', m at begin")
+    assert "unknown object" in err and err.endswith("(7 times in this run)")
+    with sqlite3.connect(db) as c:
+        (stored,) = c.execute("select listener_errors from runs").fetchone()
+    assert json.loads(stored) == [err]
+    shown = roll("collect", "--spec", str(spec), "--plan", "plans/set_table.yaml", "--store", str(db))
+    assert shown.returncode == 0
+    assert "warning: automaton error:" in shown.stderr and "never" in shown.stdout
 
 
 @pytest.mark.parametrize(
@@ -119,6 +143,23 @@ def test_spec_validate_schema_violation_names_line(tmp_path: Path) -> None:
     res = runner.invoke(app, ["spec", "validate", str(spec)])
     assert res.exit_code == 2
     assert f"{spec}:3" in res.output and "schema" in res.output
+
+
+def test_spec_validate_checks_every_file_and_lists_schema_problems(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("automata:\n  - automaton: a\n    invariant: {plan-execution: 42}\n"
+                   "  - automaton: b\n    invariant: {plan-execution: navigate}\n    begin: [1, 2]\n")
+    res = roll("spec", "validate", "specs/place.yaml", str(bad), "specs/grip.yaml", str(tmp_path / "nope.yaml"),
+               "--json")
+    assert res.returncode == 2
+    out = json.loads(res.stdout)
+    assert [(r["file"], r["ok"]) for r in out] == [("specs/place.yaml", True), (str(bad), False),
+                                                   ("specs/grip.yaml", True), (str(tmp_path / "nope.yaml"), False)]
+    assert out[1]["line"] == 6 and "also line 3:" in out[1]["error"] and "42" in out[1]["error"]
+    plain = roll("spec", "validate", "specs/place.yaml", str(bad), "specs/grip.yaml")
+    assert plain.returncode == 2
+    assert "ok specs/place.yaml" in plain.stdout and "ok specs/grip.yaml" in plain.stdout
+    assert f"error: {bad}:6:" in plain.stderr
 
 
 def test_spec_show_mermaid() -> None:
