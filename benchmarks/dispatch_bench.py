@@ -1,4 +1,5 @@
-"""Dispatch cost of the experience automata: task begin+end that match no automaton.
+"""Dispatch cost of the experience automata: task begin+end that match no automaton,
+and (for comparison) a task that one automaton matches and records.
 
 The floor (docs/automata.md): with 100 automata attached, a task that matches none of
 them costs at most 2 µs per begin+end. Automata are indexed by plan name and label, so
@@ -75,6 +76,33 @@ def measure(n: int) -> tuple[float, float]:
     return per_pair * 1e9, per_tick * 1e9
 
 
+#: Calls per round for a matching task (each one records an activation with its data).
+MATCH_REPS = 20_000
+
+
+def measure_matching(n: int) -> float:
+    """ns per begin+end of a task that one of ``n`` automata matches: the activation is
+    opened, one begin datum (a fluent) and one end datum (the status) are recorded."""
+    spec = load_experience_text(spec_text(n), f"bench{n}.yaml")
+    lst = AutomataListener([spec], fluents=_Fluents())
+    task = TaskInfo(id=7, parent_id=3, path="/root/seq/p0", kind=TaskKind.PLAN, name="p0",
+                    args=MappingProxyType({"goal": 1}))
+    began = TaskBegan(task=task, time=1.0, scope=MappingProxyType({}))
+    ended = TaskEnded(task=task, time=2.0, status=TaskStatus.SUCCEEDED)
+    on_begin, on_end = lst.on_task_begin, lst.on_task_end
+    best = float("inf")
+    for _ in range(ROUNDS):
+        lst.reset()
+        t0 = time.perf_counter()
+        for _ in range(MATCH_REPS):
+            on_begin(began)
+            on_end(ended)
+        best = min(best, time.perf_counter() - t0)
+    exps = lst.experiences()
+    assert len(exps) == MATCH_REPS and exps[0].automaton == "a0" and len(exps[0].data) == 2
+    return best / MATCH_REPS * 1e9
+
+
 def bare() -> float:
     """ns per two calls of an empty Python function (the cost of dispatch itself)."""
 
@@ -99,6 +127,9 @@ def main() -> None:
         pair, tick = measure(n)
         print(f"{n:3d} automata: begin+end (no match): {pair:7.0f} ns  ({pair / base:4.1f}x bare) | "
               f"tick (nothing active): {tick:5.0f} ns")
+    for n in (1, 100):
+        m = measure_matching(n)
+        print(f"{n:3d} automata: begin+end of a task one of them matches (2 data recorded): {m:7.0f} ns")
     pair100, _ = measure(100)
     verdict = "OK" if pair100 <= 2000 else "TOO SLOW"
     print(f"floor: <= 2000 ns per begin+end with 100 automata: {pair100:.0f} ns {verdict}")

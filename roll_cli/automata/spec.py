@@ -131,6 +131,20 @@ class AutomatonSpec:
     line: int | None = None
     doc: str = ""
 
+    def to_json(self) -> dict[str, Any]:
+        """Plain data for ``roll spec show --json``: the anchor, the data (name, event,
+        expression, line) and the children."""
+        inv = self.invariant
+        return {
+            "name": self.name, "path": self.path, "line": self.line,
+            "anchor": {"kind": inv.kind.value, "target": inv.target, "fluent": inv.fluent},
+            "guard": self.guard.source if self.guard is not None else None,
+            "data": [{"name": d.name, "event": d.event.value, "expr": d.source, "line": d.line}
+                     for d in (*self.begin, *self.end, *self.interval)],
+            "rate_hz": self.rate if self.interval else None,
+            "children": [c.to_json() for c in self.children],
+        }
+
     def walk(self) -> list[AutomatonSpec]:
         """This automaton and all its descendants, depth first (parents first)."""
         out = [self]

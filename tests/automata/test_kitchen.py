@@ -86,3 +86,22 @@ def test_place_and_heavy_lift_in_cook_pasta(world) -> None:  # type: ignore[no-u
             parent = next(p for p in places if p.key == e.parent_key)
             assert parent.t_begin <= e.t_begin and e.t_end <= parent.t_end
             assert by_id[e.task_id].name == e.automaton.split("/")[1]
+
+
+def test_grip_spec_records_every_grip_and_nothing_else(world) -> None:  # type: ignore[no-untyped-def]
+    """specs/grip.yaml: one experience per grip task, wherever it runs, with the task's
+    object and hand, the robot's pose at begin and the timing and outcome at end."""
+    summary, lst = run(world, ROOT / "plans" / "set_table.yaml", "set-the-table", ["grip.yaml"])
+    exps = lst.experiences()
+    grips = [t for t in summary.tasks if t.name == "grip"]
+    assert len(grips) >= 4
+    assert [e.task_id for e in exps] == [t.id for t in grips]   # every grip, no other task
+    assert {e.automaton for e in exps} == {"grip"}
+    for e, t in zip(exps, grips, strict=True):
+        assert e.value("object", B) == t.args["object"] and e.value("hand", B) == t.args["hand"]
+        assert e.value("time", B) == pytest.approx(t.t_begin) and e.value("time", E) == pytest.approx(t.t_end)
+        assert e.value("duration", E) == pytest.approx(t.t_end - t.t_begin) and e.value("duration", E) > 0
+        assert e.value("outcome", E) == str(t.status) and e.value("failure", E) == t.failure_class
+        robot = e.value("robot", B)
+        assert 0 < robot.x < 10 and 0 < robot.y < 10   # a pose inside the kitchen, not a default
+    assert len({(e.value("robot", B).x, e.value("robot", B).y) for e in exps}) == len(exps)  # the robot moved
