@@ -205,8 +205,27 @@ def parse_abstraction(doc: Any, file: str) -> AbstractionSpec:
     if not any(st.kind is StepKind.FEATURES for st in steps):
         raise SpecError("an abstraction needs at least one 'features' step (its rows are its features)",
                         file=file, line=line_of(doc, [KEY, "steps"]) or line_of(doc, [KEY]))
-    return AbstractionSpec(name=a["name"], file=file, source=source, inputs=inputs, steps=tuple(steps),
+    spec = AbstractionSpec(name=a["name"], file=file, source=source, inputs=inputs, steps=tuple(steps),
                            doc_hash=canonical_hash(doc), doc=a.get("doc", ""))
+    if isinstance(source, RawSource) and source.collect is not None:
+        _check_collect(spec, source.automaton, source.collect, line_of(doc, [KEY, "source", "experience"]))
+    return spec
+
+
+def _check_collect(spec: AbstractionSpec, automaton: str, collect: Path, line: int | None) -> None:
+    """Check the inputs and modes of an abstraction against its pinned collect spec.
+
+    Raises:
+        SpecError: the collect spec has no such automaton, or an input or a mode names
+            data it never records.
+    """
+    from roll_cli.abstraction.recorded import check_against_recorded, load_recorded
+
+    autos = {a.path: a for root in load_recorded(collect) for a in root.walk()}
+    if automaton not in autos:
+        raise SpecError(f"collect spec {str(collect)!r} has no automaton {automaton!r} "
+                        f"(its automata: {', '.join(autos)})", file=spec.file, line=line)
+    check_against_recorded(spec, autos[automaton], str(collect))
 
 
 def load_chain(path: str | Path) -> list[AbstractionSpec]:

@@ -13,7 +13,14 @@ from roll_cli.learning.functions import (
     predict_args,
     predict_rows,
 )
-from roll_cli.learning.models import ModelRefused, dump_model, load_model, make_learner, resolve_learner
+from roll_cli.learning.models import (
+    ModelRefused,
+    dump_loadable,
+    dump_model,
+    load_model,
+    make_learner,
+    resolve_learner,
+)
 from roll_cli.learning.problem import InputConverter, LearningProblem, make_problem
 from roll_cli.learning.spec import LearningSpec, Output, load_learning_spec, parse_learning
 from roll_cli.learning.train import TaskKind, TrainedModel, feature_vector, recency_weights, train
@@ -29,6 +36,7 @@ __all__ = [
     "Output",
     "TaskKind",
     "TrainedModel",
+    "dump_loadable",
     "dump_model",
     "feature_vector",
     "learned_function",

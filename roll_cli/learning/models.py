@@ -113,6 +113,37 @@ def dump_model(estimator: Any) -> bytes:
     return sio.dumps(estimator)
 
 
+def dump_loadable(estimator: Any, expected: type | str, *, learner: str | None = None, file: str | None = None,
+                  line: int | None = None) -> bytes:
+    """Serialize a fitted estimator with skops and load it back with :func:`load_model`,
+    the trusted loader of use time: a model that would be refused is never stored.
+
+    Args:
+        estimator: The fitted estimator.
+        expected: The estimator class (or its ``module.Class`` name) the spec names.
+        learner: The learner as the spec names it, for the error message.
+        file: The learning spec, for the error message.
+        line: Its learner line.
+
+    Returns:
+        The skops bytes.
+
+    Raises:
+        LearningError: the model contains types outside the trusted list (or cannot be
+            loaded again); it says which.
+    """
+    want = expected if isinstance(expected, str) else qualified_name(expected)
+    blob = dump_model(estimator)
+    try:
+        load_model(blob, expected)
+    except ModelRefused as exc:
+        why = exc.message.replace("the stored model", "its model")
+        raise LearningError(f"learner {learner or want} makes models that roll would refuse to load, so nothing "
+                            f"was stored: {why}; only the types of docs/learning.md are trusted, use another "
+                            "learner", file=file, line=line) from None
+    return blob
+
+
 def _types_in(blob: bytes) -> set[str]:
     try:
         with zipfile.ZipFile(io.BytesIO(blob)) as z:

@@ -133,19 +133,35 @@ def train(problem: LearningProblem, rows: Sequence[TrainingRow]) -> TrainedModel
             raise LearningError(f"learner {spec.learner} cannot weight samples, so recency weighting "
                                 "cannot be used with it", file=spec.file, line=spec.line("recency"))
         fit_kw["sample_weight"] = np.asarray(weights)
-    metrics = _cross_validate(est, Xa, ya, weights, classifier, spec.cv_folds)
+    metrics = _cross_validate(est, Xa, ya, weights, classifier, spec.cv_folds, spec.learner, spec.file,
+                              spec.line("learner"))
     try:
         est.fit(Xa, ya, **fit_kw)
-    except ValueError as exc:
-        raise LearningError(f"learner {spec.learner} failed to fit: {exc}", file=spec.file) from None
+    except Exception as exc:  # the estimator's own checks (too few rows for its parameters, ...)
+        raise _estimator_failed(spec.learner, "fitting on all rows", n, exc, spec.file, spec.line("learner")) from None
     if classifier:
         classes = tuple(c.item() if hasattr(c, "item") else c for c in est.classes_)
     return TrainedModel(est, TaskKind.CLASSIFICATION if classifier else TaskKind.REGRESSION, metrics, n,
                         dropped, tuple(ids), classes)
 
 
+def _estimator_failed(learner: str, during: str, n: int, exc: Exception, file: str | None,
+                      line: int | None) -> LearningError:
+    """The user error for an exception the estimator raised (its parameters do not fit
+    the data, e.g. more neighbours than rows)."""
+    msg = str(exc) or type(exc).__name__
+    return LearningError(f"learner {learner} failed while {during} ({n} rows): {type(exc).__name__}: {msg}; "
+                         "change the learner's params or collect more experience", file=file, line=line)
+
+
 def _cross_validate(est: Any, X: Any, y: Any, weights: list[float] | None, classifier: bool,
-                    folds: int) -> dict[str, float]:
+                    folds: int, learner: str = "the learner", file: str | None = None,
+                    line: int | None = None) -> dict[str, float]:
+    """k-fold cross-validated metrics of ``est`` on ``X``/``y``.
+
+    Raises:
+        LearningError: the estimator raised while splitting, fitting or predicting.
+    """
     import numpy as np
     from sklearn.base import clone
     from sklearn.model_selection import KFold, StratifiedKFold
@@ -159,14 +175,14 @@ def _cross_validate(est: Any, X: Any, y: Any, weights: list[float] | None, class
             splitter = StratifiedKFold(n_splits=k, shuffle=True, random_state=0)
     w = np.asarray(weights) if weights is not None else None
     pred = np.empty(n, dtype=object if classifier else float)
-    for train_idx, test_idx in splitter.split(X, y):
-        m = clone(est)
-        kw = {"sample_weight": w[train_idx]} if w is not None else {}
-        try:
+    try:
+        for train_idx, test_idx in splitter.split(X, y):
+            m = clone(est)
+            kw = {"sample_weight": w[train_idx]} if w is not None else {}
             m.fit(X[train_idx], y[train_idx], **kw)
-        except ValueError as exc:
-            raise LearningError(f"cross-validation failed: {exc}") from None
-        pred[test_idx] = m.predict(X[test_idx])
+            pred[test_idx] = m.predict(X[test_idx])
+    except Exception as exc:  # anything the estimator raises is about its params and the data
+        raise _estimator_failed(learner, f"{k}-fold cross-validation", n, exc, file, line) from None
     if classifier:
         acc = float(np.mean([p == t for p, t in zip(pred, y, strict=True)]))
         return {"accuracy": acc, "folds": float(k)}

@@ -30,6 +30,8 @@ from roll_cli.abstraction import (
 COLLECTED_KEY = "@collected_at"
 #: Raw spec hash used while no raw experience of an unpinned automaton exists.
 NO_RAW = "no-raw-experience"
+#: Raw spec hash of a chain compiled only to check it (its version is never used).
+UNCHECKED_RAW = "unchecked-raw-version"
 
 
 @dataclass(frozen=True, slots=True)
@@ -190,12 +192,13 @@ def abstract(spec: str | Path, store_url: str) -> AbstractResult:
     Raises:
         SpecError: a bad spec anywhere in the chain. StoreError: a bad store.
     """
-    from roll_cli.store import open_store
+    from roll_cli.stages.run import open_for_writing
 
-    chain = load_chain(spec)  # check the specs before touching the store
-    store = open_store(store_url, create=True)
-    try:
+    # Everything that can be checked without the store (schemas, references, inputs
+    # against the collect spec, every expression) is checked before the store is opened
+    # or created: a bad spec leaves no new store file behind.
+    chain = load_chain(spec)
+    compile_chain(chain, UNCHECKED_RAW)
+    with open_for_writing(store_url) as store:
         a = compile_chain(chain, raw_spec_hash(store, chain[0]))
         return update(store, a)
-    finally:
-        store.close()

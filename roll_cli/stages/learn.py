@@ -14,7 +14,7 @@ from roll_cli.expr import Function
 from roll_cli.learning import (
     LearningProblem,
     LearningSpec,
-    dump_model,
+    dump_loadable,
     learned_functions,
     load_learning_spec,
     load_model,
@@ -111,18 +111,21 @@ def learn(spec: str | Path, store_url: str) -> LearnResult:
         SpecError: a bad spec. LearningError: too little data (says how much is missing),
             a single class, non-numeric features. StoreError: a bad store.
     """
-    from roll_cli.store import open_store
+    from roll_cli.stages.run import open_for_writing
 
-    load_learning_spec(spec)  # check the spec before touching the store
-    store = open_store(store_url, create=True)
-    try:
+    # everything that can be checked without the store is checked before it is opened
+    # (or created): a bad spec leaves no new store file behind
+    check_learning_spec(spec)
+    with open_for_writing(store_url) as store:
         problem, a = problem_on_store(store, spec)
         upd = update(store, a)  # incremental and idempotent: valid work even if training fails
         model = train(problem, stored_rows(store, a))
-        store.register_spec("learning", problem.name, problem.content_hash,
-                            version_text(problem.spec.text, problem.spec.file, (*problem.lineage, problem.content_hash)))
-        blob = dump_model(model.estimator)
         ls = problem.spec
+        # the model must load with the trusted loader of use time, else it is never stored
+        blob = dump_loadable(model.estimator, resolve_learner(ls.learner), learner=ls.learner, file=ls.file,
+                             line=ls.line("learner"))
+        store.register_spec("learning", problem.name, problem.content_hash,
+                            version_text(ls.text, ls.file, (*problem.lineage, problem.content_hash)))
         meta = {"function": ls.function, "params": list(ls.params), "features": list(ls.features),
                 "target": ls.target, "learner": ls.learner, "learner_params": dict(ls.learner_params),
                 "kind": str(model.kind), "output": str(ls.output), "experience": problem.experience,
@@ -136,8 +139,6 @@ def learn(spec: str | Path, store_url: str) -> LearnResult:
             spec_hash=problem.content_hash, experience=problem.experience, experience_hash=problem.experience_hash,
             learner=ls.learner, kind=str(model.kind), n_rows=model.n_rows, n_dropped=model.n_dropped,
             metrics=model.metrics, abstraction=upd)
-    finally:
-        store.close()
 
 
 class StoreModelSource:

@@ -9,7 +9,9 @@ abstraction:
   inputs:
     robot: robot@begin
     object: object@begin
-    arm: parent/used-arm@begin
+    # place.yaml records used-arm at the end of the episode: place-object binds its hand
+    # with a let after the task began, so at begin there is no hand to read yet
+    arm: parent/used-arm@end
   steps:
     - join: {mode: grip, take: each}
     - features:

@@ -60,7 +60,8 @@ def random_navs(n: int, seed: int, *, key0: int = 1, carrying_p: float = 0.3,
 
 def place(key: int, robot: Pose, obj: Pose, grip_ok: Sequence[bool], *, arm: str = "left",
           t0: float = 0.0, spec_hash: str = PLACE_HASH) -> list[Experience]:
-    """One ``place`` activation with one grip per entry of ``grip_ok`` and a release."""
+    """One ``place`` activation with one grip per entry of ``grip_ok`` and a release, with
+    the data specs/place.yaml records."""
     exps: list[Experience] = []
     t = t0
     k = key + 1
@@ -74,9 +75,12 @@ def place(key: int, robot: Pose, obj: Pose, grip_ok: Sequence[bool], *, arm: str
     exps.append(Experience(k, "place/release", spec_hash, key, 0, None, t, t + 1.0, TaskStatus.SUCCEEDED, None,
                            (Datum("reached", DataEvent.END, t + 1.0, obj),)))
     ok = grip_ok[-1] if grip_ok else False
+    # as specs/place.yaml records them: used-arm at the end (place-object binds its hand
+    # after the task began)
     root = Experience(key, "place", spec_hash, None, 0, None, t0, t + 1.0,
                       TaskStatus.SUCCEEDED if ok else TaskStatus.FAILED, None,
-                      (Datum("object-goal", DataEvent.BEGIN, t0, obj), Datum("used-arm", DataEvent.BEGIN, t0, arm)))
+                      (Datum("object-goal", DataEvent.BEGIN, t0, obj), Datum("used-arm", DataEvent.END, t + 1.0, arm),
+                       Datum("outcome", DataEvent.END, t + 1.0, "succeeded" if ok else "failed")))
     return [root, *exps]
 
 

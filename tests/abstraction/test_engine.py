@@ -93,7 +93,7 @@ def test_join_each_gives_one_row_per_child_with_parent_data() -> None:
 abstraction:
   name: grips
   source: {experience: place}
-  inputs: {robot: robot@begin, object: object@begin, arm: parent/used-arm@begin}
+  inputs: {robot: robot@begin, object: object@begin, arm: parent/used-arm@end}
   steps:
     - join: {mode: grip}
     - features:

@@ -253,3 +253,111 @@ def test_every_shipped_learning_spec_checks_without_a_store() -> None:
     for p in sorted(Path("specs/learn").glob("*.yaml")):
         problem = check_learning_spec(p)
         assert problem.conversion.params == problem.spec.params
+
+
+def test_shipped_grip_context_on_a_real_place_collect(tmp_path: Path) -> None:
+    """specs/abstract/grip_context.yaml reads what specs/place.yaml records: a real collect
+    of plans/cook_pasta.yaml in the kitchen gives one row per grip, none skipped."""
+    from roll_cli.stages.run import collect
+
+    url = f"sqlite:///{tmp_path / 'roll.db'}"
+    res = collect(["specs/place.yaml"], "plans/cook_pasta.yaml", url)
+    grips = res.counts()["place/grip"]["activations"]
+    assert grips >= 1
+    r = abstract("specs/abstract/grip_context.yaml", url)
+    assert (r.processed, r.skipped, r.errors) == (res.counts()["place"]["activations"], 0, ())
+    assert r.written == r.total == grips
+    with open_store(url) as st:
+        rows = stored_rows(st, compile_on_store(st, "specs/abstract/grip_context.yaml"))
+    # place-object grips light objects with the right hand (plans/library.yaml)
+    assert {f["left_arm"] for _, f, _ in rows} == {0}
+    assert all(f["reach"] > 0 and f["grip_time"] > 0 for _, f, _ in rows)
+    top = abstract("specs/abstract/grip_success.yaml", url)
+    assert top.total == top.written > 0 and top.skipped == 0
+
+
+KNN = NAV_LEARNING.replace("{class: sklearn.tree.DecisionTreeRegressor, params: {random_state: 0, min_samples_leaf: 2}}",
+                           "{class: sklearn.neighbors.KNeighborsRegressor, params: {n_neighbors: 25}}")
+
+
+def _model_count(url: str) -> int:
+    import sqlalchemy as sa
+
+    with open_store(url) as st, st.engine.connect() as conn:
+        return int(conn.execute(sa.text("select count(*) from models")).scalar() or 0)
+
+
+def test_estimator_errors_are_learning_errors(store_url: str, specs: Path) -> None:
+    """More neighbours than the cross-validation folds have rows: the estimator's own
+    ValueError becomes a LearningError naming the spec and the learner; nothing stored."""
+    assert "KNeighborsRegressor" in KNN
+    lp = write_yaml(specs / "learn" / "knn.yaml", KNN)
+    with open_store(store_url) as st:
+        write_run(st, random_navs(28, seed=12))
+    with pytest.raises(LearningError, match=r"KNeighborsRegressor failed while 5-fold cross-validation "
+                                            r"\(28 rows\).*n_neighbors") as e:
+        learn(lp, store_url)
+    assert e.value.file == str(lp) and e.value.line == 7
+    assert _model_count(store_url) == 0
+
+
+def test_cli_learn_estimator_error_exits_2(tmp_path: Path, specs: Path) -> None:
+    from typer.testing import CliRunner
+
+    from roll_cli.cli.app import app
+
+    db = tmp_path / "roll.db"
+    with open_store(str(db)) as st:
+        write_run(st, random_navs(28, seed=12))
+    lp = write_yaml(specs / "learn" / "knn.yaml", KNN)
+    res = CliRunner().invoke(app, ["learn", "--spec", str(lp), "--store", str(db)])
+    assert res.exit_code == 2, res.output
+    assert "Traceback" not in res.output and f"{lp}:7:" in res.output and "n_neighbors" in res.output
+    assert _model_count(str(db)) == 0
+
+
+@pytest.mark.parametrize("learner", ["sklearn.ensemble.HistGradientBoostingRegressor",
+                                     "sklearn.neural_network.MLPRegressor"])
+def test_models_that_would_be_refused_are_never_stored(store_url: str, specs: Path, learner: str) -> None:
+    params = "{max_iter: 20, random_state: 0}"
+    lp = write_yaml(specs / "learn" / "nav_time.yaml", NAV_LEARNING.replace(
+        "{class: sklearn.tree.DecisionTreeRegressor, params: {random_state: 0, min_samples_leaf: 2}}",
+        f"{{class: {learner}, params: {params}}}"))
+    with open_store(store_url) as st:
+        write_run(st, random_navs(30, seed=13))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # MLP: did not converge in 20 iterations
+        with pytest.raises(LearningError, match=rf"learner {learner} makes models that roll would refuse.*"
+                                                r"untrusted types: \S") as e:
+            learn(lp, store_url)
+    assert e.value.file == str(lp)
+    assert _model_count(store_url) == 0
+    with open_store(store_url) as st:
+        assert st.model_versions("nav_time") == []
+        import sqlalchemy as sa
+
+        with st.engine.connect() as conn:
+            n = conn.execute(sa.text("select count(*) from specs where kind = 'learning'")).scalar()
+    assert n == 0
+
+
+@pytest.mark.parametrize("change", [("distance(start, goal)", "__import__('os')"),
+                                    ("distance(start, goal)", "distance(start, nosuchname)")])
+def test_failed_abstract_and_learn_leave_no_new_store(tmp_path: Path, specs: Path, change: tuple[str, str]) -> None:
+    write_yaml(specs / "abstract" / "nav.yaml", NAV_ABSTRACTION.replace(*change))
+    for stage, spec in ((abstract, specs / "abstract" / "nav.yaml"), (learn, specs / "learn" / "nav_time.yaml")):
+        db = tmp_path / "fresh" / f"{stage.__name__}.db"
+        with pytest.raises(SpecError, match=change[1].split("(")[0]):
+            stage(spec, str(db))
+        assert not db.exists()
+        assert not db.parent.exists() or not any(db.parent.iterdir())
+
+
+def test_learn_without_data_on_a_new_store_leaves_no_file(tmp_path: Path, specs: Path) -> None:
+    db = tmp_path / "new.db"
+    with pytest.raises(LearningError, match="at least 10 training rows"):
+        learn(specs / "learn" / "nav_time.yaml", str(db))
+    assert not db.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["abstract", "learn"]
