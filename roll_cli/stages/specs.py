@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from roll_cli.core.errors import SpecError
+from roll_cli.core.errors import SpecError, StoreError
 from roll_cli.spec import detect_kind, load_yaml
 
 
@@ -82,23 +83,92 @@ def show_spec(path: str | Path, fmt: str = "tree") -> Any:
     return to_mermaid(spec) if fmt == "mermaid" else render_tree(spec)
 
 
-def world_map(world_file: str | None, out: str | Path, *, run_id: int | None = None,
-              store_url: str | None = None) -> Path:
-    """Draw a world's top-down map, with the robot's driven path of a stored run."""
+@dataclass(frozen=True, slots=True)
+class WorldMap:
+    """What ``roll world show`` drew.
+
+    Attributes:
+        out: The PNG written.
+        world: The layout file drawn (the run's world with ``--run``).
+        world_name: The layout's ``world.name`` (what runs record as their world).
+        run: The run whose path is drawn, or ``None``.
+        path_points: Points of the drawn path (0 without a run).
+    """
+
+    out: Path
+    world: str
+    world_name: str
+    run: int | None = None
+    path_points: int = 0
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain data for ``--json``."""
+        return {"out": str(self.out), "world": self.world, "world_name": self.world_name, "run": self.run,
+                "path_points": self.path_points}
+
+
+def draw_world_map(world_file: str | None, out: str | Path, *, run_id: int | None = None,
+                   store_url: str | None = None) -> WorldMap:
+    """Draw a world's top-down map, with the robot's driven path of a stored run.
+
+    With ``run_id``, the run is looked up first and its world (``runs.world``, the
+    layout's ``world.name``) is drawn: ``world_file`` when given (it must be that world),
+    else the layout of that name under ``data/worlds/``. Nothing is written when the run
+    or its world cannot be found.
+
+    Raises:
+        StoreError: No such run (or no readable store).
+        SpecError: ``world_file`` is another world than the run's; the run's world is
+            not a layout under ``data/worlds/`` (give it with ``world_file``), is defined
+            by several files there, or is the toy world (no map).
+    """
     from roll_cli.world.kitchen import load_layout
     from roll_cli.world.kitchen.render import render_map
 
-    layout = load_layout(world_file)
-    path_xy = None
-    if run_id is not None and store_url is not None:
-        from roll_cli.store import open_store
+    if run_id is None:
+        layout = load_layout(world_file)
+        return WorldMap(render_map(layout, Path(out)), layout.file, layout.name)
+    if store_url is None:
+        raise StoreError("--run needs a store (--store or ROLL_STORE)")
+    from roll_cli.store import open_store
 
-        store = open_store(store_url, create=False)
-        try:
-            path_xy = store.robot_path(run_id, "robot-path") or navigation_path(store, run_id, layout)
-        finally:
-            store.close()
-    return render_map(layout, Path(out), path_xy=path_xy)
+    store = open_store(store_url, create=False)
+    try:
+        run = store.run(run_id)  # StoreError "no run N" before anything is drawn
+        layout = _run_layout(run.id, run.world, world_file)
+        path_xy = store.robot_path(run.id, "robot-path") or navigation_path(store, run.id, layout)
+    finally:
+        store.close()
+    return WorldMap(render_map(layout, Path(out), path_xy=path_xy), layout.file, layout.name, run.id, len(path_xy))
+
+
+def _run_layout(run_id: int, world_name: str, world_file: str | None) -> Any:
+    """The layout a stored run ran in (see :func:`draw_world_map`)."""
+    from roll_cli.world.kitchen import load_layout
+    from roll_cli.world.kitchen.layout import WORLDS_DIR, find_world_files
+
+    if world_file is not None:
+        layout = load_layout(world_file)
+        if layout.name != world_name:
+            raise SpecError(f"run {run_id} ran in world {world_name!r}, but this is world {layout.name!r}; "
+                            "omit --world to draw the run's own world", file=layout.file)
+        return layout
+    if world_name == "toy":
+        raise SpecError(f"run {run_id} ran in the toy world, which has no map")
+    found = find_world_files(world_name)
+    if not found:
+        raise SpecError(f"run {run_id} ran in world {world_name!r}, which is not a layout under {WORLDS_DIR}/; "
+                        "give its file with --world")
+    if len(found) > 1:
+        raise SpecError(f"run {run_id} ran in world {world_name!r}, which several files define "
+                        f"({', '.join(map(str, found))}); choose one with --world")
+    return load_layout(found[0])
+
+
+def world_map(world_file: str | None, out: str | Path, *, run_id: int | None = None,
+              store_url: str | None = None) -> Path:
+    """:func:`draw_world_map`, returning only the PNG's path."""
+    return draw_world_map(world_file, out, run_id=run_id, store_url=store_url).out
 
 
 def navigation_path(store: Any, run_id: int, layout: Any) -> list[tuple[float, float]]:

@@ -43,10 +43,10 @@ def parse_duration(text: str) -> timedelta:
 
 
 @contextmanager
-def _opened(url: str, *, create: bool = False, upgrade: bool = False) -> Iterator[Any]:
+def _opened(url: str, *, create: bool = False, upgrade: bool = False, verify: bool = False) -> Iterator[Any]:
     from roll_cli.store import open_store
 
-    store = open_store(url, create=create, upgrade=upgrade)
+    store = open_store(url, create=create, upgrade=upgrade, verify=verify)
     try:
         yield store
     finally:
@@ -54,15 +54,17 @@ def _opened(url: str, *, create: bool = False, upgrade: bool = False) -> Iterato
 
 
 def init_store(url: str) -> dict[str, Any]:
-    """Create a store (or check an existing one is at this code's schema)."""
-    with _opened(url, create=True) as s:
+    """Create a store (or check an existing one is at this code's schema and, for a SQLite
+    file, undamaged: ``PRAGMA quick_check``)."""
+    with _opened(url, create=True, verify=True) as s:
         return {"store": s.url, "backend": s.backend, "revision": s.revision(),
                 "created": s.opened_at_revision is None}
 
 
 def upgrade_store(url: str) -> dict[str, Any]:
-    """Upgrade a store's schema to this code's (creating it if it is new)."""
-    with _opened(url, create=True, upgrade=True) as s:
+    """Upgrade a store's schema to this code's (creating it if it is new); a damaged SQLite
+    file is refused before anything is written (``PRAGMA quick_check``)."""
+    with _opened(url, create=True, upgrade=True, verify=True) as s:
         return {"store": s.url, "backend": s.backend, "before": s.opened_at_revision, "after": s.revision()}
 
 
@@ -115,18 +117,26 @@ def show(url: str, ref: str) -> Shown:
 
 
 def store_stats(url: str) -> Any:
-    """Counts over the store (:class:`roll_cli.store.StoreStats`)."""
-    with _opened(url) as s:
+    """Counts over the store (:class:`roll_cli.store.StoreStats`), after a SQLite file's
+    integrity check (``PRAGMA quick_check``; the command to ask whether a store is sound)."""
+    with _opened(url, verify=True) as s:
         return s.stats()
 
 
 def prune(url: str, *, older_than: str | None = None, keep_last: int | None = None,
           automaton: str | None = None) -> int:
-    """Remove old activations (with descendants and data); returns how many rows went."""
+    """Remove old activations (with descendants and data); returns how many rows went.
+
+    Raises:
+        StoreError: ``automaton`` has no experiences in the store (a typo would otherwise
+            remove nothing and look like success; ``export`` refuses it the same way).
+    """
     if older_than is None and keep_last is None:
         raise RollError("give --older-than DURATION and/or --keep-last N")
     age = parse_duration(older_than) if older_than is not None else None
     with _opened(url) as s:
+        if automaton is not None and not s.spec_hashes(automaton):
+            raise StoreError(f"no experiences of automaton {automaton!r} in {url}; nothing removed")
         return int(s.prune(older_than=age, keep_last=keep_last, automaton=automaton))
 
 

@@ -24,6 +24,10 @@ from roll_cli.store.schema import MARKER_TABLES
 SQLITE_BUSY_TIMEOUT_S = 30.0
 PG_CONNECT_TIMEOUT_S = 5
 SQLITE_MAGIC = b"SQLite format 3\x00"
+#: ``PRAGMA quick_check`` stops at this many complaints. One: it is the one shown, and
+#: going on over a damaged b-tree can make SQLite give up with a bare "database disk
+#: image is malformed" instead of naming the page.
+QUICK_CHECK_ERRORS = 1
 #: Execution option that makes a SQLite transaction ``BEGIN IMMEDIATE``.
 WRITE_OPTION = "roll_write"
 
@@ -109,15 +113,8 @@ def inspect_sqlite_file(path: Path) -> FileState:
     if len(header) < 100 or not header.startswith(SQLITE_MAGIC):
         raise StoreError("not a roll store: the file is not a SQLite database (refusing to touch it)",
                          file=str(path))
-    wal_mode = header[18] == 2 and header[19] == 2
-    shm = path.with_name(path.name + "-shm")
-    wal = path.with_name(path.name + "-wal")
-    params = "mode=ro"
-    if wal_mode and not shm.exists() and not wal.exists():
-        params = "immutable=1"  # nobody has it open; read it without creating -shm/-wal
-    uri = f"file:{quote(str(path))}?{params}"
     try:
-        con = sqlite3.connect(uri, uri=True, timeout=SQLITE_BUSY_TIMEOUT_S)
+        con = _connect_read_only(path, header)
         try:
             names = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
         finally:
@@ -131,6 +128,59 @@ def inspect_sqlite_file(path: Path) -> FileState:
     shown = ", ".join(sorted(names)[:6]) + (", ..." if len(names) > 6 else "")
     raise StoreError(f"not a roll store: a SQLite database of another application (tables: {shown}); "
                      "refusing to touch it", file=str(path))
+
+
+def _connect_read_only(path: Path, header: bytes) -> sqlite3.Connection:
+    """A connection that cannot modify ``path`` or create side files for it: ``mode=ro``,
+    or ``immutable=1`` for a WAL-mode file without ``-wal``/``-shm`` (nobody has it open)."""
+    wal_mode = header[18] == 2 and header[19] == 2
+    shm = path.with_name(path.name + "-shm")
+    wal = path.with_name(path.name + "-wal")
+    params = "mode=ro"
+    if wal_mode and not shm.exists() and not wal.exists():
+        params = "immutable=1"  # nobody has it open; read it without creating -shm/-wal
+    uri = f"file:{quote(str(path))}?{params}"
+    return sqlite3.connect(uri, uri=True, timeout=SQLITE_BUSY_TIMEOUT_S)
+
+
+def check_sqlite_integrity(path: Path) -> None:
+    """Run ``PRAGMA quick_check`` on a SQLite store file, strictly read-only.
+
+    ``quick_check`` reads every page of the file (b-tree structure, record formats, free
+    list), so its cost grows with the store; ``roll store init``, ``upgrade`` and ``stats``
+    run it, ordinary opens (``roll run``, ``collect``, ...) do not (see ``docs/store.md``).
+    A missing or zero-byte file passes (there is nothing to damage).
+
+    Raises:
+        StoreError: The file is damaged, naming it and SQLite's first complaint.
+    """
+    try:
+        with path.open("rb") as fh:
+            header = fh.read(100)
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise StoreError(f"cannot read the store file: {exc.strerror or exc}", file=str(path)) from None
+    if not header:
+        return
+    try:
+        con = _connect_read_only(path, header)
+        try:
+            rows = con.execute(f"PRAGMA quick_check({int(QUICK_CHECK_ERRORS)})").fetchall()
+        finally:
+            con.close()
+    except sqlite3.DatabaseError as exc:  # too damaged to even walk: "database disk image is malformed"
+        complaint = str(exc) or type(exc).__name__
+    else:
+        complaints = [str(r[0]) for r in rows if r and r[0] != "ok"]
+        if not complaints:
+            return
+        # e.g. "*** in database main ***\nPage 122: btreeInitPage() returns error code 11"
+        lines = [ln.strip() for ln in complaints[0].splitlines() if ln.strip() and not ln.startswith("***")]
+        complaint = "; ".join(lines) or complaints[0].strip()
+    raise StoreError(f"the store file is damaged (SQLite integrity check: {complaint}); refusing to use it, "
+                     "nothing was changed (restore a backup, or recover the rows with the sqlite3 shell's "
+                     "`.recover`)", file=str(path))
 
 
 def _sqlite_on_connect(dbapi_conn: Any, _record: Any) -> None:

@@ -12,6 +12,7 @@ import json
 import os
 import socket
 import sqlite3
+import sys
 from collections import defaultdict
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -32,6 +33,7 @@ from roll_cli.store.engine import (
     WRITE_OPTION,
     FileState,
     Target,
+    check_sqlite_integrity,
     inspect_sqlite_file,
     make_engine,
     parse_target,
@@ -71,8 +73,24 @@ def _chunks(ids: Sequence[int], n: int = CHUNK) -> Iterator[Sequence[int]]:
 
 
 def _first_line(exc: BaseException) -> str:
-    text = str(getattr(exc, "orig", None) or exc).strip()
-    return text.splitlines()[0] if text else type(exc).__name__
+    orig = getattr(exc, "orig", None) or exc
+    text = str(orig).strip()
+    line = text.splitlines()[0] if text else type(exc).__name__
+    if isinstance(orig, sqlite3.DatabaseError) and ("disk image is malformed" in line or "not a database" in line):
+        line += " (the SQLite file is damaged; `roll store stats` runs an integrity check)"
+    return line
+
+
+def _driver_errors() -> tuple[type[BaseException], ...]:
+    """The errors a store operation turns into :class:`StoreError`: SQLAlchemy's wrapped
+    driver errors, and the drivers' own, raised where we use a driver cursor directly
+    (``flatten``'s ``fetchall``, PostgreSQL's ``COPY``). psycopg is only named once it is
+    imported (it is when a PostgreSQL store is open)."""
+    errors: tuple[type[BaseException], ...] = (sa.exc.DBAPIError, sqlite3.Error)
+    psycopg = sys.modules.get("psycopg")
+    if psycopg is not None:
+        errors += (psycopg.Error,)
+    return errors
 
 
 #: Advisory lock key (PostgreSQL) that orders experience writers: id order = commit order.
@@ -134,16 +152,21 @@ class ExperienceStore:
                 raise
             raise StoreError(f"store {self.url}: the write breaks a constraint ({_first_line(exc)}); "
                              "nothing was written") from None
-        except sa.exc.DBAPIError as exc:
+        except _driver_errors() as exc:
             raise StoreError(f"store {self.url}: {_first_line(exc)}") from None
 
     @contextmanager
     def _read(self) -> Iterator[sa.Connection]:
-        """One read transaction (a consistent snapshot)."""
+        """One read transaction (a consistent snapshot).
+
+        Raises:
+            StoreError: Any database error of the reads inside it (e.g. "database disk
+                image is malformed" from a damaged SQLite page), naming the store.
+        """
         try:
             with self.engine.connect() as conn, conn.begin():
                 yield conn
-        except sa.exc.DBAPIError as exc:
+        except _driver_errors() as exc:
             raise StoreError(f"store {self.url}: {_first_line(exc)}") from None
 
     def revision(self) -> str:
@@ -930,7 +953,8 @@ def _dialect_insert(conn: sa.Connection) -> Any:
 # -- opening ------------------------------------------------------------------------------
 
 
-def open_store(url_or_path: str, *, create: bool = True, upgrade: bool = False) -> ExperienceStore:
+def open_store(url_or_path: str, *, create: bool = True, upgrade: bool = False,
+               verify: bool = False) -> ExperienceStore:
     """Open (and with ``create``, initialize) an experience store.
 
     Args:
@@ -939,16 +963,21 @@ def open_store(url_or_path: str, *, create: bool = True, upgrade: bool = False) 
         create: Give an empty or missing store the schema (all migrations).
         upgrade: Upgrade an older store's schema to this code's; without it an older
             store is refused (``roll store upgrade`` upgrades it).
+        verify: Before anything else, check a SQLite file's integrity with ``PRAGMA
+            quick_check`` (read-only; it reads the whole file, so only the ``roll store``
+            administration commands ask for it). No effect on PostgreSQL.
 
     Raises:
         StoreError: Missing (without ``create``), corrupt, foreign, unreachable, older
-            (without ``upgrade``) or newer than this code.
+            (without ``upgrade``) or newer than this code; damaged (with ``verify``).
     """
     target = parse_target(url_or_path)
     if target.path is None:
         return _open(target, create=create, upgrade=upgrade)
     state = inspect_sqlite_file(target.path)
     if state is FileState.OURS:
+        if verify:
+            check_sqlite_integrity(target.path)
         return _open(target, create=create, upgrade=upgrade)
     if not create:
         what = "no store here" if state is FileState.MISSING else "an empty file, not an initialized store"
@@ -1079,7 +1108,7 @@ def _prepare(engine: sa.Engine, target: Target, *, create: bool, upgrade: bool) 
                              f"run `roll store upgrade --store {target.shown}`")
         migrate.upgrade(engine)
         return rev
-    except sa.exc.DBAPIError as exc:
+    except _driver_errors() as exc:
         raise StoreError(f"cannot open store {target.shown}: {_first_line(exc)}") from None
 
 

@@ -14,7 +14,14 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 from roll_cli.core.enums import ActionStatus
+from roll_cli.core.errors import SpecError
 from roll_cli.expr.compiler import Function
+
+
+class WorldError(SpecError):
+    """A world cannot be built from its files: e.g. a robot description (URDF) that the
+    simulator cannot load, or a robot base of a shape the world cannot navigate with.
+    A :class:`SpecError` (a world file is wrong), so the CLI exits with code 2."""
 
 
 @dataclass(frozen=True, slots=True)

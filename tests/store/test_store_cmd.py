@@ -149,3 +149,21 @@ def test_parsers() -> None:
     assert parse_duration("1d12h").total_seconds() == 36 * 3600
     assert parse_duration("90s").total_seconds() == 90 and parse_duration("2w").days == 14
     assert parse_ref("12") == ("run", 12) and parse_ref("exp:4") == ("experience", 4)
+
+
+@pytest.mark.parametrize("args", [["--keep-last", "1"], ["--older-than", "0s"], ["--keep-last", "0", "--json"]])
+def test_prune_refuses_an_unknown_automaton_like_export(store_url: str, args: list[str]) -> None:
+    _fill(store_url)
+    with open_store(store_url, create=False) as s:
+        before = s.stats()
+    code, out, err = _roll("prune", *args, "-a", "nosuch", "--store", store_url)
+    assert code == 2 and "no experiences of automaton 'nosuch'" in err and "nothing removed" in err, (out, err)
+    assert "removed 0" not in out and "Traceback" not in err
+    _, _, export_err = _roll("export", "-a", "nosuch", "--store", store_url)
+    assert export_err.split("error: ")[1].startswith("no experiences of automaton 'nosuch' in ")  # same style
+    with open_store(store_url, create=False) as s:
+        after = s.stats()
+    assert (after.experiences, after.data_values, after.by_automaton) == (
+        before.experiences, before.data_values, before.by_automaton)
+    code, out, _ = _roll("prune", *args, "-a", "place/grip", "--store", store_url)
+    assert code == 0  # a known automaton still prunes

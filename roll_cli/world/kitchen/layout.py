@@ -212,6 +212,38 @@ def resolve_world_path(path: str | Path | None) -> Path:
     return alt if alt.exists() else p
 
 
+#: Where :func:`find_world_files` looks for layouts by name (cwd first, then the repo).
+WORLDS_DIR = Path("data/worlds")
+
+
+def find_world_files(name: str) -> list[Path]:
+    """The layout files under ``data/worlds/`` (relative to the current directory, then to
+    the repository root) whose ``world.name`` is ``name``.
+
+    Runs record their world by this name only (``runs.world``), so this is how a stored
+    run's world is found again. Files that do not parse are skipped (they cannot be the
+    world a run used).
+    """
+    out: list[Path] = []
+    seen: set[Path] = set()
+    for d in (Path.cwd() / WORLDS_DIR, REPO_ROOT / WORLDS_DIR):
+        if not d.is_dir():
+            continue
+        for f in sorted(d.glob("*.y*ml")):
+            real = f.resolve()
+            if real in seen:
+                continue
+            seen.add(real)
+            try:
+                doc = load_yaml(f)
+            except SpecError:
+                continue
+            w = doc.get("world") if isinstance(doc, dict) else None
+            if isinstance(w, dict) and w.get("name") == name:
+                out.append(f)
+    return out
+
+
 def load_layout(path: str | Path | None = None) -> Layout:
     """Load, validate and cross-check a world layout file.
 

@@ -16,7 +16,7 @@ from roll_cli.core.errors import EvaluationError
 from roll_cli.core.geometry import Pose, wrap_angle
 from roll_cli.expr.compiler import Function
 from roll_cli.expr.stdlib import as_pose
-from roll_cli.world.base import PrimitiveSpec
+from roll_cli.world.base import PrimitiveSpec, WorldError
 from roll_cli.world.kitchen._pybullet import import_pybullet
 from roll_cli.world.kitchen.actions import KitchenAction, Navigate, Timed
 from roll_cli.world.kitchen.grid import OccupancyGrid
@@ -49,6 +49,91 @@ def _shapes(shape: str, size: Any, color: Any, cid: int) -> tuple[int, int]:
         col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=cid)
         vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=color, physicsClientId=cid)
     return col, vis
+
+
+def _load_robot(layout: Layout, pos: list[float], orn: tuple[float, float, float, float], cid: int) -> int:
+    """``loadURDF`` of the layout's robot description.
+
+    Raises:
+        WorldError: pybullet cannot load it (naming the URDF, the layout and, for a file
+            that is not well-formed XML, the line).
+    """
+    urdf = str(layout.robot.urdf)
+    try:
+        return int(pb.loadURDF(urdf, pos, orn, physicsClientId=cid))
+    except pb.error as exc:
+        problem, line = _urdf_problem(layout.robot.urdf)
+        said = str(exc).strip().rstrip(".") or type(exc).__name__
+        raise WorldError(f"pybullet cannot load the robot description ({said}): {problem} "
+                         f"(robot.urdf of world {layout.file})", file=urdf, line=line) from None
+
+
+def _urdf_problem(path: Any) -> tuple[str, int | None]:
+    """Why a URDF pybullet refused is wrong, as far as an XML parser can tell: not
+    well-formed XML (with its line), no ``<robot>`` root, no ``<link>``."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        line, _col = getattr(exc, "position", (None, None))
+        return f"not well-formed XML ({exc})", line
+    except OSError as exc:
+        return f"cannot read it ({exc.strerror or exc})", None
+    if root.tag != "robot":
+        return f"not a URDF: the root element is <{root.tag}>, not <robot>", None
+    if root.find("link") is None:
+        return "not a valid URDF: no <link> element", None
+    return "not a valid URDF (pybullet prints its reason on the terminal)", None
+
+
+def _base_radius(body: int, urdf: str, cid: int) -> float:
+    """The circumscribed radius, in the floor plane, of the robot base's collision
+    geometry around the base's origin: what the planner inflates obstacles by and the
+    laser and the contact checks measure from.
+
+    Supported: cylinders (pybullet loads them as convex meshes), meshes, boxes, spheres
+    and capsules, each with its ``<origin>``, and several of them on the base link.
+
+    Raises:
+        WorldError: The base link has no collision geometry, or one of another type.
+    """
+    shapes = pb.getCollisionShapeData(body, -1, physicsClientId=cid)
+    if not shapes:
+        raise WorldError("the robot's base link has no <collision> geometry; the world needs its footprint "
+                         "(a cylinder, box, sphere, capsule or mesh)", file=urdf)
+    radius = 0.0
+    for i, sh in enumerate(shapes):
+        geom, dims, pos, orn = int(sh[2]), sh[3], sh[5], sh[6]
+        extra = 0.0
+        if geom == pb.GEOM_MESH:  # vertices in the base frame, origin and scale applied
+            _n, verts = pb.getMeshData(body, -1, collisionShapeIndex=i, physicsClientId=cid)
+            pts = [(float(v[0]), float(v[1])) for v in verts]
+        elif geom == pb.GEOM_BOX:
+            hx, hy, hz = (float(d) / 2 for d in dims)
+            pts = [_local_to_base(pos, orn, (sx * hx, sy * hy, sz * hz))
+                   for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+        elif geom == pb.GEOM_SPHERE:
+            pts, extra = [(float(pos[0]), float(pos[1]))], float(dims[0])
+        elif geom in (pb.GEOM_CAPSULE, pb.GEOM_CYLINDER):  # (length, radius); the axis is local z
+            half = float(dims[0]) / 2
+            pts, extra = [_local_to_base(pos, orn, (0.0, 0.0, z)) for z in (-half, half)], float(dims[1])
+        else:
+            raise WorldError(f"the robot's base has a collision shape of pybullet geometry type {geom}, which "
+                             "the world does not support (use a cylinder, box, sphere, capsule or mesh)", file=urdf)
+        if not pts:
+            raise WorldError("the robot's base collision mesh has no vertices", file=urdf)
+        radius = max(radius, max(math.hypot(x, y) for x, y in pts) + extra)
+    if not radius > 0.0:
+        raise WorldError("the robot's base collision geometry has no extent in the floor plane", file=urdf)
+    return round(radius, 6)  # float32 mesh vertices: keep the grid's inflation reproducible
+
+
+def _local_to_base(pos: Any, orn: Any, p: tuple[float, float, float]) -> tuple[float, float]:
+    """(x, y) in the base frame of point ``p`` of a collision shape's frame ``(pos, orn)``."""
+    m = pb.getMatrixFromQuaternion(orn)
+    return (float(pos[0]) + m[0] * p[0] + m[1] * p[1] + m[2] * p[2],
+            float(pos[1]) + m[3] * p[0] + m[4] * p[1] + m[5] * p[2])
 
 
 def _yaw_of(q: tuple[float, float, float, float]) -> float:
@@ -89,8 +174,17 @@ class KitchenWorld:
         self.robot = layout.robot
         self._cid = pb.connect(pb.GUI if gui else pb.DIRECT)
         self._closed = False
-        self.robot_radius = 0.3
-        self.robot_mass = 100.0
+        try:
+            self._setup()
+        except BaseException:  # a URDF pybullet cannot load, an unsupported base shape, ...
+            self.close()
+            raise
+
+    def _setup(self) -> None:
+        layout = self.layout
+        #: Circumscribed radius of the base's collision geometry in the floor plane (from the URDF).
+        self.robot_radius = 0.0
+        self.robot_mass = 0.0
         self.person_radius = layout.person.radius if layout.person else 0.25
         self._build()  # once to read the robot's geometry from its URDF
         self.grid = OccupancyGrid(layout, self.robot_radius + self.robot.clearance)
@@ -139,11 +233,10 @@ class KitchenWorld:
             self._static[f.name] = pb.createMultiBody(0, col, vis, [f.pose.x, f.pose.y, f.size[2] / 2],
                                                       _quat(f.pose.yaw), physicsClientId=cid)
         s = L.robot.start
-        self._robot = pb.loadURDF(str(L.robot.urdf), [s.x, s.y, BASE_Z], _quat(s.yaw), physicsClientId=cid)
-        shape = pb.getCollisionShapeData(self._robot, -1, physicsClientId=cid)
-        if shape and shape[0][2] == pb.GEOM_CYLINDER:
-            self.robot_radius = float(shape[0][3][1])
-        self.robot_mass = float(pb.getDynamicsInfo(self._robot, -1, physicsClientId=cid)[0])
+        self._robot = _load_robot(L, [s.x, s.y, BASE_Z], _quat(s.yaw), cid)
+        if not self.robot_radius:  # the first build: read the robot's geometry
+            self.robot_radius = _base_radius(self._robot, str(L.robot.urdf), cid)
+            self.robot_mass = float(pb.getDynamicsInfo(self._robot, -1, physicsClientId=cid)[0])
         pb.changeDynamics(self._robot, -1, lateralFriction=0.0, spinningFriction=0.0, rollingFriction=0.0,
                           linearDamping=0.0, angularDamping=0.0, restitution=0.0,
                           activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=cid)
