@@ -254,6 +254,7 @@ def spec_validate(
 def spec_show(
     file: Annotated[Path, typer.Argument(help="Experience spec file.")],
     fmt: Annotated[str, typer.Option("--format", help="tree or mermaid")] = "tree",
+    json_out: JsonOpt = False,
 ) -> None:
     """Print an experience spec's automaton tree (or a Mermaid diagram)."""
     from roll_cli.cli.render import console
@@ -261,8 +262,10 @@ def spec_show(
 
     if fmt not in ("tree", "mermaid"):
         raise SpecError(f"--format must be tree or mermaid, got {fmt!r}")
-    out = show_spec(file, fmt)
-    if isinstance(out, str):
+    out = show_spec(file, "json" if json_out else fmt)
+    if json_out:
+        print_json(out)
+    elif isinstance(out, str):
         typer.echo(out)
     else:
         console.print(out)
@@ -278,13 +281,13 @@ def world_show(
     json_out: JsonOpt = False,
 ) -> None:
     """Draw a top-down map of a world (furniture, places, objects, a run's path) as PNG."""
-    from roll_cli.stages.specs import world_map
+    from roll_cli.stages.specs import draw_world_map
 
-    path = world_map(world, out, run_id=run_id, store_url=store_url(store) if run_id is not None else None)
+    drawn = draw_world_map(world, out, run_id=run_id, store_url=store_url(store) if run_id is not None else None)
     if json_out:
-        print_json({"out": str(path), "world": world, "run": run_id})
+        print_json(drawn.to_json())
     else:
-        typer.echo(f"wrote {path}")
+        typer.echo(f"wrote {drawn.out}")
 
 
 def _mount_behaviour() -> None:

@@ -37,11 +37,21 @@ def user_errors(fn: F) -> F:
             return fn(*args, **kwargs)
         except RollError as exc:
             _error(str(exc))
+        except BrokenPipeError:  # `roll ... | head`: the reader left; stop quietly, as `cat` does
+            _quiet_broken_pipe()
         except OSError as exc:  # an --out that cannot be written, a full disk, ...
             where = f"{exc.filename}: " if exc.filename else ""
             _error(f"{where}{exc.strerror or exc}")
 
     return wrapper  # type: ignore[return-value]
+
+
+def _quiet_broken_pipe() -> None:
+    """Exit with 141 (128 + SIGPIPE), as a shell tool killed by SIGPIPE would, without a
+    message; stdout goes to /dev/null so that the interpreter's final flush stays quiet."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    raise SystemExit(141)
 
 
 def _error(message: str) -> None:

@@ -178,8 +178,8 @@ def stats_cmd(store: StoreOpt = None, json_out: JsonOpt = False) -> None:
 @user_errors
 def export_cmd(automaton: Annotated[str, typer.Option("--automaton", "-a", help="The automaton's path, e.g. place/grip.")],
                fmt: Annotated[str, typer.Option("--format", "-f", help="csv, jsonl or parquet (needs pyarrow).")] = "csv",
-               out: Annotated[str | None, typer.Option("--out", "-o", help="Output file [default: stdout].")] = None,
-               spec_hash: Annotated[str | None, typer.Option("--spec-hash", help="Spec version [default: newest].")] = None,
+               out: Annotated[str | None, typer.Option("--out", "-o", help="Output file (default: stdout).")] = None,
+               spec_hash: Annotated[str | None, typer.Option("--spec-hash", help="Spec version (default: the newest).")] = None,
                store: StoreOpt = None, json_out: JsonOpt = False) -> None:
     """Export one row per activation of an automaton (columns datum@event). With --out and
     --json, the summary (file, rows, columns) is printed as JSON."""
@@ -204,7 +204,7 @@ def export_cmd(automaton: Annotated[str, typer.Option("--automaton", "-a", help=
 def prune_cmd(older_than: Annotated[str | None, typer.Option("--older-than", help="e.g. 7d, 12h, 30m.")] = None,
               keep_last: Annotated[int | None, typer.Option("--keep-last", help="Keep the newest N activations.")] = None,
               automaton: Annotated[str | None, typer.Option("--automaton", "-a",
-                                                            help="Only this automaton [default: root activations of all].")] = None,
+                                                            help="Only this automaton (default: the root activations of all).")] = None,
               store: StoreOpt = None, json_out: JsonOpt = False) -> None:
     """Remove old activations with their children and data (one transaction)."""
     from roll_cli.stages import store_admin

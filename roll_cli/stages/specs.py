@@ -72,7 +72,8 @@ def _kitchen_interface() -> tuple[Any, Any, Any]:
 
 
 def show_spec(path: str | Path, fmt: str = "tree") -> Any:
-    """An experience spec's automaton tree as a rich Tree, or Mermaid text."""
+    """An experience spec's automaton tree as a rich Tree (``tree``), Mermaid text
+    (``mermaid``), or plain data (``json``: file, name, content hash, automata)."""
     from roll_cli.automata import load_experience_spec, render_tree, to_mermaid
 
     doc = load_yaml(path)
@@ -80,6 +81,9 @@ def show_spec(path: str | Path, fmt: str = "tree") -> Any:
     if kind != "experience":
         raise SpecError(f"'roll spec show' shows experience specs; this is a {kind} spec", file=str(path))
     spec = load_experience_spec(path)
+    if fmt == "json":
+        return {"file": spec.file, "name": spec.name, "content_hash": spec.content_hash,
+                "automata": [a.to_json() for a in spec.automata]}
     return to_mermaid(spec) if fmt == "mermaid" else render_tree(spec)
 
 
@@ -163,12 +167,6 @@ def _run_layout(run_id: int, world_name: str, world_file: str | None) -> Any:
         raise SpecError(f"run {run_id} ran in world {world_name!r}, which several files define "
                         f"({', '.join(map(str, found))}); choose one with --world")
     return load_layout(found[0])
-
-
-def world_map(world_file: str | None, out: str | Path, *, run_id: int | None = None,
-              store_url: str | None = None) -> Path:
-    """:func:`draw_world_map`, returning only the PNG's path."""
-    return draw_world_map(world_file, out, run_id=run_id, store_url=store_url).out
 
 
 def navigation_path(store: Any, run_id: int, layout: Any) -> list[tuple[float, float]]:

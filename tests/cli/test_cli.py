@@ -173,6 +173,31 @@ def test_world_show_writes_png(tmp_path: Path) -> None:
     res = runner.invoke(app, ["world", "show", "--out", str(out)])
     assert res.exit_code == 0, res.output
     assert out.read_bytes()[:4] == b"\x89PNG"
+    res = roll("world", "show", "--out", str(out), "--json")
+    assert res.returncode == 0, res.stderr
+    shown = json.loads(res.stdout)
+    assert shown["world_name"] == "kitchen" and shown["world"].endswith("kitchen.yaml") and shown["run"] is None
+
+
+def test_spec_show_json_lists_automata_and_data() -> None:
+    res = roll("spec", "show", "specs/place.yaml", "--json")
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    (place,) = out["automata"]
+    assert place["anchor"] == {"kind": "plan-execution", "target": "place-object", "fluent": None}
+    assert ("used-arm", "end") in [(d["name"], d["event"]) for d in place["data"]]
+    assert [c["path"] for c in place["children"]] == ["place/grip", "place/release"]
+
+
+def test_output_into_a_closed_pipe_exits_quietly(tmp_path: Path) -> None:
+    """``roll ... | head -1``: no error message, exit 141 as a SIGPIPE'd tool."""
+    proc = subprocess.Popen([sys.executable, "-m", "roll_cli.cli.app", "spec", "show", "specs/place.yaml", "--json"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # the reader is gone before the command writes (it takes ~0.3 s to start)
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141, err
+    assert err == ""
 
 
 def test_experiment_figure7_json_short_protocol(tmp_path: Path) -> None:
