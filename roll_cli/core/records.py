@@ -160,6 +160,9 @@ class TaskRecord:
     t_begin: float
     t_end: float | None
     result: Any = None
+    #: Plan calls: the local variables the plan bound (``let``, bind), as they were when
+    #: it ended; its arguments are in ``args``. Empty for other tasks.
+    locals: Mapping[str, Any] = field(default_factory=lambda: EMPTY)
 
 
 @dataclass(frozen=True, slots=True)

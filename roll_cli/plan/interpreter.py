@@ -94,13 +94,19 @@ class _Abort(Exception):
 class _Task:
     """Mutable bookkeeping of one task; published as TaskInfo, stored as TaskRecord."""
 
-    __slots__ = ("args", "depth", "fclass", "file", "fmsg", "id", "info", "kind", "label", "name",
+    __slots__ = ("args", "depth", "fclass", "file", "fmsg", "frame", "id", "info", "kind", "label", "name",
                  "parent_id", "path", "prefix", "result", "status", "t_begin", "t_end")
 
     def record(self) -> TaskRecord:
+        frame = self.frame
+        if frame is None:
+            local_vars: Mapping[str, Any] = EMPTY
+        else:  # a plan call: the variables it bound, beside its arguments
+            args = self.args
+            local_vars = MappingProxyType({k: v for k, v in frame.items() if k not in args})
         return TaskRecord(self.id, self.parent_id, self.path, self.kind, self.name, self.label,
                           self.args, self.status, self.fclass, self.fmsg, self.t_begin, self.t_end,
-                          self.result)
+                          self.result, local_vars)
 
 
 def _ev(c: Compiled, frame: Frame) -> Any:
@@ -285,7 +291,7 @@ class Interpreter:
         t.t_begin = self.world.time
         t.t_end = None
         t.status = TaskStatus.RUNNING
-        t.fclass = t.fmsg = t.result = None
+        t.fclass = t.fmsg = t.result = t.frame = None
         tasks.append(t)
         if self._need_info:
             t.info = TaskInfo(n, t.parent_id, t.path, kind, name, label, args, t.depth, file)
@@ -372,6 +378,7 @@ class Interpreter:
         task = self._begin(kind, name, step.label, parent, args, file, scope)
         if kind is _PLAN:
             run_frame.owner = task  # type: ignore[union-attr]
+            task.frame = run_frame
         if pre is not None:
             self._end(task, _FAILED, pre.cls, pre.msg, None, scope)
             return task

@@ -189,9 +189,13 @@ def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, pl
         scores = [score(n, [x.predicted[n] for x in predictions], [x.actual for x in predictions], n_train.get(n))
                   for n in pred_names]
         ev_name = evaluation_name or "+".join(p.name for p, _a in problems)
+        meta = {"models": {labels.get(p.name, p.name): {"problem": p.name, "version": int(v)}
+                           for p, _a, v, _m in loaded},
+                "baselines": {labels.get(b, b): b for b, _c in base}, "plan": plan, "plan_file": str(plan_file),
+                "seeds": [r.summary.info.seed for r in results], "target": target, "automaton": automaton}
         ev_ids = [store.save_evaluation(ev_name, run_id, [
-            {"experience": x.experience_key, "actual": x.actual, **x.predicted} for x in preds_]) for run_id, preds_ in
-            per_run.items()]
+            {"experience": x.experience_key, "actual": x.actual, **x.predicted} for x in preds_], meta)
+            for run_id, preds_ in per_run.items()]
         return EvaluateResult(plan=plan, runs=results, predictors=scores, predictions=predictions, evaluation_ids=ev_ids)
     finally:
         store.close()

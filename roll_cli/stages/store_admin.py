@@ -90,8 +90,11 @@ class Shown:
         if self.kind == "run":
             return {"run": self.run.to_json(), "experiences": dict(self.experience_counts),
                     "tasks": [{"id": t.id, "parent_id": t.parent_id, "path": t.path, "kind": str(t.kind),
-                               "status": str(t.status), "failure_class": t.failure_class, "t_begin": t.t_begin,
-                               "t_end": t.t_end} for t in self.tasks]}
+                               "name": t.name, "label": t.label, "args": dict(t.args),
+                               "status": str(t.status), "failure_class": t.failure_class,
+                               "failure_message": t.failure_message, "t_begin": t.t_begin,
+                               "t_end": t.t_end, "result": t.result, "locals": dict(t.locals)}
+                              for t in self.tasks]}
         return {"experience": self.experience.to_json()}
 
 

@@ -342,7 +342,7 @@ class ExperienceStore:
         return [TaskRecord(id=int(r.task_id), parent_id=r.parent_id, path=r.path, kind=TaskKind(r.kind), name=r.name,
                            label=r.label, args=r.args or {}, status=TaskStatus(r.status),
                            failure_class=r.failure_class, failure_message=r.failure_message,
-                           t_begin=r.t_begin, t_end=r.t_end, result=r.result) for r in rows]
+                           t_begin=r.t_begin, t_end=r.t_end, result=r.result, locals=r.locals or {}) for r in rows]
 
     # -- specs ------------------------------------------------------------------------
 
@@ -709,11 +709,13 @@ class ExperienceStore:
 
     # -- evaluations ------------------------------------------------------------------
 
-    def save_evaluation(self, name: str, run_id: int | None, rows: Sequence[Mapping[str, Any]]) -> int:
-        """Store an evaluation's rows; returns its id."""
+    def save_evaluation(self, name: str, run_id: int | None, rows: Sequence[Mapping[str, Any]],
+                        meta: Mapping[str, Any] | None = None) -> int:
+        """Store an evaluation's rows (and what it scored, ``meta``); returns its id."""
         with self._write() as conn:
             res = conn.execute(evaluations.insert().values(name=name, run_id=run_id, rows=[dict(r) for r in rows],
-                                                           created_at=_now()))
+                                                           created_at=_now(),
+                                                           meta=dict(meta) if meta is not None else None))
             return int(res.inserted_primary_key[0])
 
     def evaluations(self, name: str | None = None) -> list[EvaluationRow]:
@@ -722,7 +724,8 @@ class ExperienceStore:
         if name is not None:
             q = q.where(evaluations.c.name == name)
         with self._read() as conn:
-            return [EvaluationRow(int(r.id), r.name, r.run_id, r.rows, r.created_at) for r in conn.execute(q)]
+            return [EvaluationRow(int(r.id), r.name, r.run_id, r.rows, r.created_at, r.meta or {})
+                    for r in conn.execute(q)]
 
     # -- retention and overview ----------------------------------------------------------
 
@@ -925,7 +928,8 @@ def _task_params(run_id: int, t: TaskRecord) -> dict[str, Any]:
             "kind": TaskKind(t.kind).value, "name": t.name, "label": t.label, "args": dict(t.args),
             "status": TaskStatus(t.status).value, "failure_class": t.failure_class,
             "failure_message": t.failure_message, "t_begin": float(t.t_begin),
-            "t_end": None if t.t_end is None else float(t.t_end), "result": t.result}
+            "t_end": None if t.t_end is None else float(t.t_end), "result": t.result,
+            "locals": dict(t.locals) if t.locals else None}
 
 
 def _run_row(r: sa.Row[Any], n: int) -> RunRow:

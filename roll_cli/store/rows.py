@@ -159,6 +159,9 @@ class EvaluationRow:
     run_id: int | None
     rows: list[dict[str, Any]]
     created_at: datetime
+    #: What was scored: ``models`` (name → version), ``baselines``, ``plan``, ``seeds``
+    #: (empty for evaluations stored before revision 0003).
+    meta: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, slots=True)

@@ -54,6 +54,7 @@ tasks = sa.Table(
     sa.Column("t_begin", sa.Float, nullable=False),
     sa.Column("t_end", sa.Float),
     sa.Column("result", JSONText),
+    sa.Column("locals", JSONText),  # a plan call's local variables at its end (revision 0003)
 )
 
 specs = sa.Table(
@@ -153,6 +154,7 @@ evaluations = sa.Table(
     sa.Column("run_id", Id, sa.ForeignKey("runs.id", ondelete="SET NULL")),
     sa.Column("rows", JSONText, nullable=False),
     sa.Column("created_at", UTCDateTime, nullable=False),
+    sa.Column("meta", JSONText),  # what was scored: model versions, baselines, plan, seeds (0003)
     sqlite_autoincrement=True,
 )
 

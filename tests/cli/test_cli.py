@@ -211,6 +211,14 @@ def test_experiment_figure7_json_short_protocol(tmp_path: Path) -> None:
     assert len(out["claims"]) == 6
     for f in ("figure7.csv", "figure7.png", "report.md"):
         assert (tmp_path / f).exists()
+    # each stored evaluation says what it scored: the model versions of that iteration
+    from roll_cli.store import open_store
+
+    with open_store(str(tmp_path / "stores" / "seed-5.db"), create=False) as s:
+        evs = sorted(s.evaluations("figure7"), key=lambda e: e.id)
+    assert [e.meta["models"]["natural"]["version"] for e in evs] == [1, 2]
+    assert {e.meta["plan"] for e in evs} == {"set-the-table", "cook-pasta"}
+    assert evs[0].meta["baselines"] == {"programmed": "programmed_navigation_time"}
 
 
 def test_run_records_driven_path_for_world_show(tmp_path: Path) -> None:

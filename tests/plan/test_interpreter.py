@@ -403,6 +403,12 @@ def test_plan_calls_arguments_defaults_return_values_labels(tmp_path: Path) -> N
     assert nav.task.label == "drive" and nav.task.depth == 2 and nav.task.parent_id == go_to.task.id
     assert dict(nav.scope) == {"goal": Pose(2.0, 0.0)}
     assert rec.ended[-1].result == [2.0, 4.0]
+    # the task tree keeps each plan call's local variables (its arguments apart)
+    by_path = {t.path: t for t in summary.tasks}
+    assert dict(by_path["/main"].locals) == {"where": Pose(2.0, 0.0), "d": 4.0}
+    assert dict(by_path["/main/go-to"].locals) == {"reached": Pose(2.0, 0.0)}
+    assert dict(by_path["/main/double"].locals) == {}
+    assert dict(by_path["/main/go-to/navigate"].locals) == {}   # primitives have arguments only
 
 
 def test_return_inside_par_ends_plan_and_cancels_branches(tmp_path: Path) -> None:

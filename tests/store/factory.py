@@ -20,7 +20,7 @@ def task_tree() -> tuple[TaskRecord, ...]:
     """A small task tree: a plan with two primitives (one failed)."""
     return (
         TaskRecord(1, None, "/set-the-table", TaskKind.PLAN, "set-the-table", None, {"n": 2}, TaskStatus.FAILED,
-                   "grip-too-heavy", "too heavy", 0.0, 4.5, None),
+                   "grip-too-heavy", "too heavy", 0.0, 4.5, None, {"placed": 1, "left": ["cup", "fork"]}),
         TaskRecord(2, 1, "/set-the-table/navigate", TaskKind.PRIMITIVE, "navigate", "drive",
                    {"goal": {"x": 1.0, "y": 2.0, "z": 0.0, "yaw": 0.5}}, TaskStatus.SUCCEEDED, None, None, 0.0, 2.0,
                    True),

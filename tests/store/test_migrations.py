@@ -65,7 +65,7 @@ def test_upgrade_from_0001_keeps_everything(store_url: str) -> None:
         assert (r1.plan, r1.seed, r1.args, r1.sim_time, r1.status, r1.host) == ("p", 3, {"k": 1}, 9.5,
                                                                                RunStatus.SUCCEEDED, None)
         assert r1.wall_end == datetime(2026, 3, 4, 5, 6, 7, tzinfo=UTC) and r2.incomplete
-        assert len(s.tasks(1)) == 1
+        assert len(s.tasks(1)) == 1 and s.tasks(1)[0].locals == {}  # 0003: no locals recorded before
         [place] = s.experiences("place", "h0")
         assert place.value("x", DataEvent.BEGIN) == 2.5 and place.value("at") == Pose(1.0, 2.0, 0.0, 0.5)
         [grip] = place.children

@@ -217,6 +217,9 @@ def test_evaluations(store: ExperienceStore) -> None:
     eid = store.save_evaluation("fig7", run_id, [{"fn": "learned", "t": 1.5}, {"fn": "programmed", "t": 2.0}])
     [ev] = store.evaluations("fig7")
     assert ev.id == eid and ev.run_id == run_id and ev.rows[1] == {"fn": "programmed", "t": 2.0}
+    assert ev.meta == {}
+    store.save_evaluation("fig7b", run_id, [], {"models": {"learned": {"problem": "nav", "version": 3}}})
+    assert store.evaluations("fig7b")[0].meta["models"]["learned"]["version"] == 3
     assert store.evaluations("none") == []
 
 
