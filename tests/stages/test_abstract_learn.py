@@ -361,3 +361,61 @@ def test_learn_without_data_on_a_new_store_leaves_no_file(tmp_path: Path, specs:
         learn(specs / "learn" / "nav_time.yaml", str(db))
     assert not db.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["abstract", "learn"]
+
+
+TOUR = """\
+plans:
+  tour:
+    params: [a, b]
+    body:
+      - go: {goal: a}
+        label: first
+        bind: eta1
+      - go: {goal: b}
+        label: second
+        bind: eta2
+      - return: "[eta1, eta2]"
+  go:
+    params: [goal]
+    body:
+      - let: {eta: "nav_time(fluent('robot'), goal, fluent('carrying'))"}
+      - navigate: {goal: goal}
+      - return: eta
+"""
+
+
+def test_one_run_uses_the_model_trained_while_it_runs(tmp_path: Path, specs: Path) -> None:
+    """Within a single run: the first call gets the programmed fallback; a model that
+    ``roll learn`` stores while the robot drives (here: when the first trip ends) is used
+    by the very next call of the same run, without a restart."""
+    from roll_cli.learning import LearnedFunction
+    from roll_cli.plan import Interpreter, PlanListener, load_library
+    from roll_cli.world.toy import ToyWorld
+
+    url = f"sqlite:///{tmp_path / 'roll.db'}"
+    lp = write_yaml(specs / "learn" / "nav_time.yaml",
+                    NAV_LEARNING.replace("programmed(start, goal)", "programmed_navigation_time(start, goal)"))
+    plan_file = write_yaml(tmp_path / "tour.yaml", TOUR)
+    world = ToyWorld()
+    with open_store(url) as st:
+        fns = learned_functions_on_store(st, [lp], world.functions())
+        impl = fns["nav_time"].fn
+        assert isinstance(impl, LearnedFunction)
+        versions: list[int | None] = []
+
+        class TrainWhenFirstTripEnds(PlanListener):
+            def on_task_end(self, event) -> None:  # type: ignore[no-untyped-def]
+                if event.task.label in ("first", "second"):
+                    versions.append(impl.last_version)
+                if event.task.label == "first":
+                    write_run(st, random_navs(40, seed=11))
+                    learn(lp, url)
+
+        lib = load_library(plan_file, primitives=world.primitives(), functions=tuple({**world.functions(), **fns}))
+        summary = Interpreter(lib, world, listeners=[TrainWhenFirstTripEnds()], functions=fns).run(
+            "tour", {"a": Pose(3.0, 4.0), "b": Pose(0.0, 0.0)}, seed=0)
+    assert summary.listener_errors == () and str(summary.status) == "succeeded"
+    assert versions == [None, 1]                         # fallback, then the model of this run's own training
+    eta1, eta2 = summary.result
+    assert eta1 == pytest.approx(5.0)                    # programmed: distance / speed
+    assert eta2 != pytest.approx(5.0)
