@@ -8,7 +8,13 @@ Public API::
 
 from roll_cli.plan.ast import PlanDef
 from roll_cli.plan.builtins import BUILTIN_FUNCTIONS
-from roll_cli.plan.interpreter import MAX_PLAN_DEPTH, RECURSION_LIMIT, TASK_LIMIT, Interpreter
+from roll_cli.plan.interpreter import (
+    MAX_PLAN_DEPTH,
+    RECURSION_LIMIT,
+    TASK_LIMIT,
+    Interpreter,
+    check_against_world,
+)
 from roll_cli.plan.listener import PlanListener
 from roll_cli.plan.parser import PlanLibrary, load_library
 
@@ -21,5 +27,6 @@ __all__ = [
     "PlanDef",
     "PlanLibrary",
     "PlanListener",
+    "check_against_world",
     "load_library",
 ]

@@ -18,7 +18,7 @@ innermost waiting task first, so cancelled tasks end children first. A run-wide 
 from __future__ import annotations
 
 import random
-from collections.abc import Callable, Generator, Mapping, Sequence
+from collections.abc import Callable, Collection, Generator, Mapping, Sequence
 from dataclasses import replace
 from types import MappingProxyType
 from typing import Any
@@ -134,6 +134,36 @@ def _overrides(listener: Any, hook: str) -> Callable[[Any], None] | None:
 _HOOKS = ("on_run_begin", "on_task_begin", "on_variable", "on_tick", "on_task_end", "on_run_end")
 
 
+def check_against_world(library: PlanLibrary, *, functions: Collection[str], fluent_names: Collection[str],
+                        primitives: Collection[str], world_name: str) -> None:
+    """Check a plan library against what a world (and the caller) supply: every function
+    the plans call, every literal ``fluent("name")`` they read, every primitive they call.
+
+    The interpreter runs this when it is built; ``roll spec validate`` runs it against the
+    default kitchen's interface without running anything.
+
+    Raises:
+        SpecError: the first unknown function, fluent or primitive, with file and line.
+    """
+    missing = sorted(set(library.functions) - set(functions))
+    if missing:
+        for c in library.expressions:
+            for name, _ in c.calls:
+                if name in missing:
+                    raise SpecError(f"function {name!r} is used by the plans but neither the world nor "
+                                    "the caller supplies it", file=c.file, line=c.line)
+    for c in library.expressions:
+        for name, lit in c.calls:
+            if name == "fluent" and isinstance(lit, str) and lit not in fluent_names:
+                raise SpecError(f"unknown fluent {lit!r} (the world {world_name!r} has: "
+                                f"{', '.join(sorted(fluent_names))})", file=c.file, line=c.line)
+    for plan in library.plans.values():
+        for s in _walk(plan.body):
+            if isinstance(s, ast.CallPrimitive) and s.name not in primitives:
+                raise SpecError(f"primitive {s.name!r} is not offered by the world {world_name!r} "
+                                f"(it has: {', '.join(sorted(primitives))})", file=s.file, line=s.line)
+
+
 class Interpreter:
     """Runs plans of a library in a world, publishing events to listeners.
 
@@ -196,26 +226,8 @@ class Interpreter:
 
     # ------------------------------------------------------------------ checks
     def _check_world(self) -> None:
-        lib = self.library
-        missing = sorted(lib.functions - self._fns.keys())
-        if missing:
-            for c in lib.expressions:
-                for name, _ in c.calls:
-                    if name in missing:
-                        raise SpecError(f"function {name!r} is used by the plans but neither the world nor "
-                                        "the caller supplies it", file=c.file, line=c.line)
-        names = self.world.fluent_names()
-        for c in lib.expressions:
-            for name, lit in c.calls:
-                if name == "fluent" and isinstance(lit, str) and lit not in names:
-                    raise SpecError(f"unknown fluent {lit!r} (the world {self.world.name!r} has: "
-                                    f"{', '.join(sorted(names))})", file=c.file, line=c.line)
-        prims = self.world.primitives()
-        for plan in lib.plans.values():
-            for s in _walk(plan.body):
-                if isinstance(s, ast.CallPrimitive) and s.name not in prims:
-                    raise SpecError(f"primitive {s.name!r} is not offered by the world {self.world.name!r} "
-                                    f"(it has: {', '.join(sorted(prims))})", file=s.file, line=s.line)
+        check_against_world(self.library, functions=self._fns.keys(), fluent_names=self.world.fluent_names(),
+                            primitives=self.world.primitives(), world_name=self.world.name)
 
     def _reset_run_state(self) -> None:
         self._tasks: list[_Task] = []

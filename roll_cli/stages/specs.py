@@ -30,11 +30,18 @@ def validate_file(path: str | Path, learned: Sequence[str | Path] = ()) -> str:
     # e.g. YAML 1.1 reads a bare `on:` key as true in with-retry) and then checks names
     if kind == "plan":
         from roll_cli.learning import load_learning_spec
-        from roll_cli.plan import load_library
+        from roll_cli.plan import check_against_world, load_library
 
-        prims, fns, _fluents = _kitchen_interface()
+        prims, fns, fluents = _kitchen_interface()
         names = [*fns, *(load_learning_spec(f).function for f in learned)]
-        load_library(path, primitives=prims, functions=tuple(names))
+        try:
+            lib = load_library(path, primitives=prims, functions=tuple(names))
+        except SpecError as exc:
+            if "unknown function" in exc.message and not learned:
+                exc.message += ("; if it is a learned function, name its learning spec with "
+                                "--learned specs/learn/FILE.yaml")
+            raise
+        check_against_world(lib, functions=names, fluent_names=fluents, primitives=prims, world_name="kitchen")
     elif kind == "experience":
         from roll_cli.automata import load_experience_spec
 

@@ -134,7 +134,14 @@ def test_spec_validate_all_shipped_files() -> None:
     assert res.exit_code == 0, res.output
     # without the learning spec, the plan that calls the learned function names an unknown function
     res = runner.invoke(app, ["spec", "validate", "plans/timed_tour.yaml"])
-    assert res.exit_code == 2 and "navigation_time" in res.output
+    assert res.exit_code == 2 and "navigation_time" in res.output and "--learned" in res.output
+
+
+def test_spec_validate_checks_a_plans_fluents_and_primitives(tmp_path: Path) -> None:
+    plan = tmp_path / "p.yaml"
+    plan.write_text('plans:\n  p:\n    body:\n      - let: {x: "fluent(\'nope\')"}\n')
+    res = runner.invoke(app, ["spec", "validate", str(plan)])
+    assert res.exit_code == 2 and f"{plan}:4" in res.output and "unknown fluent 'nope'" in res.output
 
 
 def test_spec_validate_schema_violation_names_line(tmp_path: Path) -> None:
