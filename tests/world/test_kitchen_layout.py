@@ -65,3 +65,17 @@ def test_import_does_not_load_pybullet() -> None:
 def test_default_path_resolves_from_elsewhere(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
     assert load_layout(None).file.endswith(str(KITCHEN.relative_to(KITCHEN.parents[2])))
+
+
+@pytest.mark.parametrize("value", [".nan", ".inf", "-.inf"])
+def test_non_finite_numbers_are_refused_with_line(tmp_path: Path, value: str) -> None:
+    """YAML reads .nan/.inf as floats and JSON Schema's number accepts them; a world is
+    physical, so they are refused (a NaN arm time used to run and 'succeed')."""
+    text = KITCHEN.read_text()
+    old = next(t for t in text.splitlines() if "arm_base_time:" in t)
+    p = layout_variant(tmp_path, {old: old.split(":")[0] + ": " + value})
+    with pytest.raises(SpecError) as e:
+        load_layout(p)
+    line = next(i for i, t in enumerate(p.read_text().splitlines(), 1) if "arm_base_time:" in t)
+    assert e.value.line == line and "arm_base_time" in e.value.message
+    assert "finite" in e.value.message or "minimum" in e.value.message  # -inf: the schema's minimum says it

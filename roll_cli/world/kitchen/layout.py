@@ -244,6 +244,28 @@ def find_world_files(name: str) -> list[Path]:
     return out
 
 
+def _reject_non_finite(doc: Any, file: str) -> None:
+    """A world is physical: ``.nan`` and ``.inf`` (which YAML reads as floats, and JSON
+    Schema's ``number`` accepts) are refused wherever they appear, with the line.
+
+    Raises:
+        SpecError: the first non-finite number.
+    """
+    import math
+
+    stack: list[tuple[Any, list[Any]]] = [(doc, [])]
+    while stack:
+        node, where = stack.pop()
+        if isinstance(node, float) and not math.isfinite(node):
+            shown = "/".join(str(k) for k in where)
+            raise SpecError(f"{shown} is {node}; a world's numbers must be finite", file=file,
+                            line=line_of(doc, where))
+        if isinstance(node, dict):
+            stack.extend((v, [*where, k]) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((v, [*where, i]) for i, v in enumerate(node))
+
+
 def load_layout(path: str | Path | None = None) -> Layout:
     """Load, validate and cross-check a world layout file.
 
@@ -255,6 +277,7 @@ def load_layout(path: str | Path | None = None) -> Layout:
     file = str(p)
     doc = load_yaml(p)
     validate(doc, "world", file)
+    _reject_non_finite(doc, file)
     w = doc["world"]
 
     def err(msg: str, where: list[Any]) -> SpecError:
