@@ -34,7 +34,13 @@ from roll_cli.behaviour.model import (
     to_mermaid,
 )
 from roll_cli.behaviour.simulate import calibration, simulate
-from roll_cli.behaviour.spec import BehaviourSpec, Condition, compile_condition, load_behaviour_spec
+from roll_cli.behaviour.spec import (
+    BehaviourSpec,
+    Condition,
+    compile_condition,
+    learned_specs_of,
+    load_behaviour_spec,
+)
 
 __all__ = [
     "END",
@@ -54,6 +60,7 @@ __all__ = [
     "compile_condition",
     "glob_match",
     "learn_phha",
+    "learned_specs_of",
     "load_behaviour_spec",
     "observations",
     "outcome_category",

@@ -21,6 +21,12 @@ once at load time, over one activation of ``node``:
 | ``outcome``, ``failure_class`` | how it ended |
 | ``n_children`` | how many child activations it has |
 
+With ``learned: [learning spec files]`` (relative to the spec), ``given`` may also call
+those problems' learned functions, served from the store's newest models: e.g. the
+success of ``grip`` given the probability the ``grip_success`` classifier predicted,
+``grip_success(begin('robot'), begin('object'))`` with ``bins: [0, 0.5, 0.8, 1]``.
+Without a model the call fails and the activation falls into ``missing``.
+
 With ``bins`` (increasing edges) values fall into ``[e_i, e_{i+1})`` (the last bin is
 closed), values outside into ``<e_0`` and ``>=e_last``; without ``bins`` every distinct
 value is its own group. A value that is not a number (with bins), or an evaluation
@@ -152,13 +158,18 @@ class BehaviourSpec:
 
 
 def compile_condition(node: str, given: str, bins: Sequence[float] | None = None, *, name: str | None = None,
-                      file: str | None = None, line: int | None = None) -> Condition:
+                      file: str | None = None, line: int | None = None,
+                      functions: Mapping[str, Function] | None = None) -> Condition:
     """Compile one condition (checks the expression and the bin edges).
+
+    Args:
+        functions: More functions ``given`` may call (learned functions).
 
     Raises:
         SpecError: bad expression (unknown function or name) or bins not increasing.
     """
-    compiled = compile_expr(given, ENV, file=file, line=line)
+    env = ENV if not functions else ExprEnv(functions={**FUNCTIONS, **functions}, names=NAMES, lookup=_lookup)
+    compiled = compile_expr(given, env, file=file, line=line)
     edges = None
     if bins is not None:
         edges = tuple(float(b) for b in bins)
@@ -168,8 +179,35 @@ def compile_condition(node: str, given: str, bins: Sequence[float] | None = None
     return Condition(node=node, given=given, bins=edges, compiled=compiled, name=name, file=file, line=line)
 
 
-def load_behaviour_spec(path: str | Path) -> BehaviourSpec:
+def learned_specs_of(path: str | Path) -> list[Path]:
+    """The learning spec files a behaviour model spec names under ``learned:`` (resolved
+    against its directory; each must exist).
+
+    Raises:
+        SpecError: malformed YAML, schema violation, a missing file.
+    """
+    file = str(path)
+    doc = load_yaml(path)
+    validate(doc, "behaviour", file)
+    items = doc["behaviour-model"].get("learned") or []
+    out = []
+    for i, ref in enumerate(items):
+        p = Path(ref) if Path(ref).is_absolute() else Path(file).parent / ref
+        if not p.is_file():
+            line = items.lines[i] if hasattr(items, "lines") else None
+            raise SpecError(f"learned: no such learning spec {ref!r} (resolved to {p})", file=file, line=line)
+        out.append(p)
+    return out
+
+
+def load_behaviour_spec(path: str | Path, functions: Mapping[str, Function] | None = None) -> BehaviourSpec:
     """Load and check a behaviour model spec file.
+
+    Args:
+        path: The spec file.
+        functions: The learned functions of its ``learned:`` specs (see
+            :func:`learned_specs_of`); a condition calling one without it is an unknown
+            function.
 
     Raises:
         SpecError: malformed YAML, schema violation (with the line), bad expression or bins.
@@ -183,7 +221,7 @@ def load_behaviour_spec(path: str | Path) -> BehaviourSpec:
     for i, c in enumerate(items):
         line = getattr(items, "lines", [None] * len(items))[i] if hasattr(items, "lines") else None
         conds.append(compile_condition(c["node"], c["given"], c.get("bins"), name=c.get("name"), file=file,
-                                       line=line))
+                                       line=line, functions=functions))
     automaton = body.get("automaton")
     if automaton is not None:
         for c in conds:

@@ -10,11 +10,13 @@ import hashlib
 import json
 import shutil
 import subprocess
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from roll_cli.core.errors import LearningError, SpecError, StoreError
+from roll_cli.expr import Function
 
 #: Where ``--compare`` looks for the spec that recorded the automaton (by content hash)
 #: when no ``--spec`` is given.
@@ -61,10 +63,11 @@ def learn_model(automaton: str | None, store_url: str, *, plan: str | None = Non
         SpecError, StoreError, LearningError: bad spec, unusable store, unknown automaton,
             no experiences.
     """
-    from roll_cli.behaviour import learn_phha, load_behaviour_spec, to_dot, to_mermaid
+    from roll_cli.behaviour import learn_phha, learned_specs_of, load_behaviour_spec, to_dot, to_mermaid
     from roll_cli.store import open_store
 
-    spec = load_behaviour_spec(model_spec) if model_spec else None
+    learned = learned_specs_of(model_spec) if model_spec else []
+    spec = load_behaviour_spec(model_spec, _checked_functions(learned)) if model_spec else None
     automaton = automaton or (spec.automaton if spec else None)
     if not automaton:
         raise SpecError("give --automaton (or a model spec with `automaton:`)")
@@ -75,6 +78,10 @@ def learn_model(automaton: str | None, store_url: str, *, plan: str | None = Non
                 raise SpecError(f"condition node {c.node!r} is not {automaton!r} or one of its modes",
                                 file=spec.file, line=c.line)
     with open_store(store_url, create=False) as store:
+        if learned:  # the conditions call the newest models of these problems, from this store
+            from roll_cli.stages.learn import learned_functions_on_store
+
+            spec = load_behaviour_spec(model_spec, learned_functions_on_store(store, learned))  # type: ignore[arg-type]
         roots = store.experiences(automaton, spec_hash=spec_hash, with_children=True)
         if not roots:
             known = _known_automata(store)
@@ -145,6 +152,21 @@ def simulate_model(file: str | Path, runs: int, *, seed: int = 0, sampler: str =
     res["model"] = str(file)
     res["automaton"] = model["automaton"]
     return res
+
+
+def _checked_functions(learned: Sequence[Path]) -> dict[str, Function]:
+    """Placeholders of the learned functions of ``learned`` (checked without a store), so
+    that a behaviour spec's conditions compile before the store is opened."""
+    if not learned:
+        return {}
+    from roll_cli.stages.learn import check_learning_spec
+
+    out: dict[str, Function] = {}
+    for f in learned:
+        p = check_learning_spec(f)
+        n = len(p.spec.params)
+        out[p.function] = Function(fn=lambda *_a: None, min_args=n, max_args=n, doc=f"learned: {p.name}")
+    return out
 
 
 def find_spec_by_hash(content_hash: str, dirs: tuple[str, ...] = SPEC_DIRS) -> Path | None:

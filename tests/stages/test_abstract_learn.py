@@ -419,3 +419,47 @@ def test_one_run_uses_the_model_trained_while_it_runs(tmp_path: Path, specs: Pat
     eta1, eta2 = summary.result
     assert eta1 == pytest.approx(5.0)                    # programmed: distance / speed
     assert eta2 != pytest.approx(5.0)
+
+
+def test_behaviour_model_conditioned_on_a_learned_classifier(tmp_path: Path) -> None:
+    """A PHHA's conditional table of grip success, given the probability the learned
+    ``grip_success`` classifier predicts (issue 8): a behaviour-model spec names the
+    learning spec, its condition calls the learned function on each grip's begin data."""
+    import random
+
+    from roll_cli.stages.model import learn_model
+
+    url = f"sqlite:///{tmp_path / 'roll.db'}"
+    place_hash = hashlib.sha256(Path("specs/place.yaml").read_bytes()).hexdigest()
+    rnd = random.Random(5)
+    places = []
+    for i in range(80):
+        robot = Pose(0, 0, 0, rnd.uniform(-3, 3))
+        obj = Pose(rnd.uniform(0.2, 1.6), rnd.uniform(-1, 1))
+        ok = ((obj.x ** 2 + obj.y ** 2) ** 0.5) < 0.9
+        places += place(1000 + 10 * i, robot, obj, [ok] if ok else [False, False], spec_hash=place_hash)
+    with open_store(url) as st:
+        write_run(st, places, spec=("place", place_hash))
+    learn("specs/learn/grip_success.yaml", url)
+    spec = tmp_path / "grip_given_p.yaml"
+    spec.write_text(f"""behaviour-model:
+  automaton: place
+  learned: [{Path('specs/learn/grip_success.yaml').resolve()}]
+  conditions:
+    - node: place/grip
+      given: "grip_success(begin('robot'), begin('object'))"
+      bins: [0, 0.5, 1.0]
+""", encoding="utf-8")
+    model = learn_model(None, url, model_spec=spec).model
+    (cond,) = model["conditions"]
+    rows = {r["bin"]: r for r in cond["rows"]}
+    assert cond["evaluation_errors"] == 0
+    assert sum(r["n"] for r in rows.values()) == model["nodes"]["place/grip"]["n"]
+    low, high = rows["[0, 0.5)"], rows["[0.5, 1]"]
+    assert low["n"] > 10 and high["n"] > 10
+    assert high["failure_rate"] < 0.2 < 0.8 < low["failure_rate"]   # the classifier separates them
+    # without the learned spec the condition names an unknown function, before any store work
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(spec.read_text().replace("  learned:", "  # learned:"), encoding="utf-8")
+    with pytest.raises(SpecError, match="grip_success"):
+        learn_model(None, url, model_spec=bad)
