@@ -91,6 +91,13 @@ def storage_vs_record_all() -> dict[str, Any]:
            "record_all": _db_bytes(rec) - b0}
     recorded = {e.automaton.split("/")[0] for r in res_all.runs for e in r.experiences}
     out["problems_recorded"] = len(recorded)
+    per: dict[str, int] = {}
+    for spec in ALL_SPECS:  # each spec alone, on its own store: the bytes of each problem
+        db = tmp / f"one-{Path(spec).stem}.db"
+        res = collect([spec], plan, str(db), seed=1)
+        if any(r.experiences for r in res.runs):
+            per[Path(spec).stem] = _db_bytes(db) - b0
+    out["per_spec"] = per
     out["ratio"] = out["record_all"] / max(out["navigation_time"], 1)
     return out
 
@@ -123,6 +130,8 @@ def main(figure7: bool = True) -> None:
     print(f"  ratio record-all / navigation-time:   {b['ratio']:>10.1f} x")
     print(f"  all shipped specs: {b['all_specs']:,d} bytes for {b['problems_recorded']} recorded learning problems"
           f" = {b['all_specs'] / max(b['problems_recorded'], 1):,.0f} bytes per problem")
+    for name, n in sorted(b["per_spec"].items()):
+        print(f"    {name + ':':<28} {n:>10,d}  (record-all / this: {b['record_all'] / max(n, 1):,.0f} x)")
     if figure7:
         w = figure7_wall()
         print(f"## Figure 7 protocol, one seed, 30 iterations, --jobs 2: {w:.0f} s wall"

@@ -47,7 +47,7 @@ def library():  # type: ignore[no-untyped-def]
 def test_all_shipped_specs_load_and_the_tree_is_frozen_data() -> None:
     names = sorted(p.name for p in SPECS.glob("*.yaml"))
     assert names == ["grip.yaml", "heavy_lift.yaml", "navigation_time.yaml", "navigation_while_cleaning.yaml",
-                     "person_in_kitchen.yaml", "place.yaml"]
+                     "person_in_kitchen.yaml", "place.yaml", "set_table_episode.yaml"]
     for p in SPECS.glob("*.yaml"):
         load_experience_spec(p)
     spec = load_experience_spec(SPECS / "place.yaml")

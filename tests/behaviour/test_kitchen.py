@@ -161,3 +161,31 @@ def test_hierarchical_place_phha_on_the_kitchen(place_kitchen_store: str, tmp_pa
     assert cal["spec"].endswith("place.yaml") and cal["observed"]["n"] == 9
     assert abs(cal["mean_relative_error"]) <= PLACE_TOL, cal
     assert cal["failure_rate_error"] == pytest.approx(0.0, abs=0.1)
+
+
+#: The plan-level PHHA (specs/set_table_episode.yaml, 6 set-the-table runs): predicted
+#: mean total duration within 10 % of 4 fresh runs (measured +3.0 %). Its spread is NOT
+#: calibrated: a first-order chain over the modes lets the number of navigations vary
+#: geometrically where the plan fixes it at 7 (predicted sd ~110 s against ~0.5 s
+#: observed; docs/behaviour.md), so only the mean and the failure rate are checked.
+PLAN_TOL = 0.10
+
+
+def test_plan_level_phha_predicts_the_total_duration(tmp_path: Path) -> None:
+    store = str(tmp_path / "episodes.db")
+    spec = ROOT / "specs" / "set_table_episode.yaml"
+    res = collect([spec], ROOT / "plans" / "set_table.yaml", store, runs=6, seed=0)
+    assert all(str(r.summary.status) == "succeeded" for r in res.runs)
+    model_file = tmp_path / "set_table.json"
+    m = learn_model("set-table", store, out=model_file).model
+    assert set(m["nodes"]) == {"set-table", "set-table/navigation", "set-table/grip", "set-table/release"}
+    assert m["nodes"]["set-table/navigation"]["n"] == 6 * 7
+    cwd = os.getcwd()
+    os.chdir(ROOT)
+    try:
+        cal = compare(model_file, ROOT / "plans" / "set_table.yaml", 4, str(tmp_path / "fresh.db"), seed=100)
+    finally:
+        os.chdir(cwd)
+    assert cal["spec"].endswith("set_table_episode.yaml") and cal["observed"]["n"] == 4
+    assert abs(cal["mean_relative_error"]) <= PLAN_TOL, cal
+    assert cal["failure_rate_error"] == pytest.approx(0.0, abs=0.1)
