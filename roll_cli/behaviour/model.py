@@ -136,6 +136,7 @@ class _NodeAcc:
     children: set[str] = field(default_factory=set)
     residuals: list[float] = field(default_factory=list)
     given_child: dict[str, Counter[str]] = field(default_factory=lambda: defaultdict(Counter))
+    sequences: Counter[tuple[str, ...]] = field(default_factory=Counter)
     cut_off: int = 0
 
 
@@ -192,6 +193,7 @@ def learn_phha(roots: Sequence[ActivationLike], automaton: str, *, spec_hash: st
             child_time += cd or 0.0
             visit(c, a.automaton, a)
         acc.transitions[prev][END] += 1
+        acc.sequences[tuple(c.automaton for c in kids)] += 1  # () too: an activation without modes
         acc.given_child["child-failed" if child_failed else "no-child-failed"][cat] += 1
         if d is not None:
             acc.residuals.append(d - child_time)
@@ -221,6 +223,10 @@ def learn_phha(roots: Sequence[ActivationLike], automaton: str, *, spec_hash: st
             node["residual"] = {**stats.summary(acc.residuals),
                                 **({"samples": [round(x, 6) for x in acc.residuals]} if keep_samples else {})}
             node["outcome_given_child"] = {k: _distribution(v) for k, v in sorted(acc.given_child.items())}
+            if keep_samples:  # the observed mode sequences, for the `sequences` chain sampler
+                total = sum(acc.sequences.values())
+                node["sequences"] = [{"modes": list(seq), "n": n, "p": n / total}
+                                     for seq, n in sorted(acc.sequences.items(), key=lambda kv: (-kv[1], kv[0]))]
         nodes[path] = node
     model: dict[str, Any] = {
         "format": FORMAT,
@@ -389,6 +395,15 @@ def check_model(model: Any, file: str = "<model>") -> dict[str, Any]:
                 for dst in dsts:
                     if dst != END and dst not in nodes:
                         raise SpecError(f"node {path!r}: transition to unknown mode {dst!r}", file=file)
+            seqs = nd.get("sequences")
+            if seqs:
+                total = sum(float(q["p"]) for q in seqs)
+                if not math.isclose(total, 1.0, abs_tol=1e-6):
+                    raise SpecError(f"node {path!r}: sequences: probabilities sum to {total}", file=file)
+                for q in seqs:
+                    for m in q["modes"]:
+                        if m not in nodes:
+                            raise SpecError(f"node {path!r}: sequence through unknown mode {m!r}", file=file)
             if nd.get("transitions") and START not in nd["transitions"]:
                 raise SpecError(f"node {path!r}: transitions without a {START} state", file=file)
     except (TypeError, KeyError, ValueError, AttributeError) as exc:

@@ -11,6 +11,15 @@ One simulated activation of a node:
   durations plus a residual drawn from the observed residuals (time of the node not
   spent in child modes; negative for overlapping children); its outcome is drawn from
   the outcomes observed given whether a child failed.
+
+The chain of a node with child modes is walked in one of two ways (``chain``):
+
+* ``markov`` (default): the first-order transition probabilities, the PHHA proper;
+* ``sequences``: a whole sequence of modes is drawn from the sequences observed
+  (weighted by how often each occurred), then each mode is simulated. A first-order
+  chain lets the number of visits of a mode vary geometrically; a plan that always runs
+  the same 19 steps is then predicted with a far too wide spread. Drawing observed
+  sequences keeps the plan's structure and still varies durations and outcomes.
 """
 
 from __future__ import annotations
@@ -30,6 +39,7 @@ from roll_cli.core.errors import LearningError, SpecError
 #: a cyclic behaviour may loop long, never forever).
 MAX_STEPS = 10_000
 SAMPLERS = ("empirical", "fitted")
+CHAINS = ("markov", "sequences")
 
 
 @dataclass
@@ -38,6 +48,7 @@ class _Sim:
     rand: Any  # random.Random: fast uniform draws
     rng: Any  # numpy Generator: batched draws from fitted families
     sampler: str
+    chain: str = "markov"
     truncated: int = 0
     _cum: dict[int, tuple[list[str], list[float]]] = field(default_factory=dict)
     _buf: dict[tuple[str, str], list[float]] = field(default_factory=dict)
@@ -81,6 +92,9 @@ class _Sim:
         if not trans:
             cat = self.choice(nd["outcomes"])
             return self.duration(nd, cat), cat
+        seqs = nd.get("sequences") if self.chain == "sequences" else None
+        if seqs:
+            return self._run_sequence(nd, seqs, depth)
         state, total, child_failed, steps = START, 0.0, False, 0
         while True:
             nxt = self.choice(trans[state])
@@ -96,6 +110,25 @@ class _Sim:
             state = nxt
             if state not in trans:  # a mode never seen with a successor: the chain ends
                 break
+        return self._finish(nd, total, child_failed)
+
+    def _run_sequence(self, nd: Mapping[str, Any], seqs: Sequence[Mapping[str, Any]], depth: int) -> tuple[float, str]:
+        key = id(seqs)
+        got = self._cum.get(key)
+        if got is None:
+            got = self._cum[key] = ([str(i) for i in range(len(seqs))],
+                                    list(itertools.accumulate(float(q["p"]) for q in seqs)))
+        names, cum = got
+        i = bisect.bisect_right(cum, self.rand.random() * cum[-1])
+        total, child_failed = 0.0, False
+        for mode in seqs[int(names[min(i, len(names) - 1)])]["modes"]:
+            d, cat = self.run(mode, depth + 1)
+            total += d
+            child_failed = child_failed or is_failure(cat)
+        return self._finish(nd, total, child_failed)
+
+    def _finish(self, nd: Mapping[str, Any], total: float, child_failed: bool) -> tuple[float, str]:
+        """Add a residual to the children's time and draw the node's outcome."""
         res = nd.get("residual") or {}
         rs = res.get("samples")
         if rs:
@@ -108,7 +141,7 @@ class _Sim:
 
 
 def simulate(model: Mapping[str, Any], runs: int, *, seed: int = 0, sampler: str = "empirical",
-             node: str | None = None) -> dict[str, Any]:
+             node: str | None = None, chain: str = "markov") -> dict[str, Any]:
     """Sample ``runs`` activations of the model's root (or of ``node``).
 
     Args:
@@ -119,6 +152,9 @@ def simulate(model: Mapping[str, Any], runs: int, *, seed: int = 0, sampler: str
             draws, ``numpy`` for draws from fitted families).
         sampler: ``empirical`` or ``fitted`` (see the module docstring).
         node: Simulate this node instead of the root.
+        chain: ``markov`` or ``sequences`` (see the module docstring); ``sequences``
+            needs a model learnt with its samples kept (nodes without sequences fall
+            back to the Markov chain).
 
     Returns:
         ``{"node", "runs", "seed", "sampler", "duration": summary, "failure_rate",
@@ -131,12 +167,14 @@ def simulate(model: Mapping[str, Any], runs: int, *, seed: int = 0, sampler: str
 
     if sampler not in SAMPLERS:
         raise SpecError(f"unknown sampler {sampler!r} (use {' or '.join(SAMPLERS)})")
+    if chain not in CHAINS:
+        raise SpecError(f"unknown chain {chain!r} (use {' or '.join(CHAINS)})")
     if runs < 1:
         raise LearningError("--runs must be at least 1")
     path = node or model["automaton"]
     if path not in model["nodes"]:
         raise SpecError(f"the model has no node {path!r} (nodes: {', '.join(model['nodes'])})")
-    sim = _Sim(model["nodes"], random.Random(seed), np.random.default_rng(seed), sampler)
+    sim = _Sim(model["nodes"], random.Random(seed), np.random.default_rng(seed), sampler, chain)
     durs: list[float] = []
     cats: dict[str, int] = {}
     for _ in range(runs):
@@ -149,6 +187,7 @@ def simulate(model: Mapping[str, Any], runs: int, *, seed: int = 0, sampler: str
         "runs": runs,
         "seed": seed,
         "sampler": sampler,
+        "chain": chain,
         "duration": stats.summary(durs),
         "failure_rate": fails / runs,
         "outcomes": {k: v / runs for k, v in sorted(cats.items(), key=lambda kv: -kv[1])},

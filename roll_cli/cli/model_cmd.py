@@ -99,6 +99,7 @@ def simulate(
     runs: Annotated[int, typer.Option("--runs", min=1, help="Simulated activations (and real runs with --compare).")] = 1000,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the sampler (and of the first real run).")] = 0,
     sampler: Annotated[str, typer.Option("--sampler", help="empirical (bootstrap) or fitted (parametric).")] = "empirical",
+    chain: Annotated[str, typer.Option("--chain", help="markov (first-order transitions) or sequences (observed mode sequences).")] = "markov",
     compare: Annotated[Path | None, typer.Option("--compare", help="Run this plan file --runs times and compare.")] = None,
     plan_name: Annotated[str | None, typer.Option("--plan-name", help="Plan in the --compare file.")] = None,
     args: Annotated[str | None, typer.Option("--args", help="Plan arguments for --compare, e.g. '{n: 10}'.")] = None,
@@ -114,7 +115,7 @@ def simulate(
     if compare is None:
         from roll_cli.stages.model import simulate_model
 
-        res = simulate_model(file, runs, seed=seed, sampler=sampler)
+        res = simulate_model(file, runs, seed=seed, sampler=sampler, chain=chain)
         res.pop("durations", None)
         if json_out:
             print_json(res)
@@ -129,7 +130,7 @@ def simulate(
     from roll_cli.stages.model import compare as stage
     from roll_cli.stages.session import parse_args_yaml
 
-    res = stage(file, compare, runs, store_url(store), seed=seed, sim_runs=sim_runs, sampler=sampler,
+    res = stage(file, compare, runs, store_url(store), seed=seed, sim_runs=sim_runs, sampler=sampler, chain=chain,
                 world_file=world, spec_file=spec, plan_name=plan_name, args=parse_args_yaml(args))
     if json_out:
         print_json(res)

@@ -142,13 +142,13 @@ def load_model(file: str | Path) -> dict[str, Any]:
     return check_model(doc, str(file))
 
 
-def simulate_model(file: str | Path, runs: int, *, seed: int = 0, sampler: str = "empirical",
+def simulate_model(file: str | Path, runs: int, *, seed: int = 0, sampler: str = "empirical", chain: str = "markov",
                    node: str | None = None) -> dict[str, Any]:
     """``roll model simulate``: Monte Carlo prediction of duration and failure rate."""
     from roll_cli.behaviour import simulate
 
     model = load_model(file)
-    res = simulate(model, runs, seed=seed, sampler=sampler, node=node)
+    res = simulate(model, runs, seed=seed, sampler=sampler, node=node, chain=chain)
     res["model"] = str(file)
     res["automaton"] = model["automaton"]
     return res
@@ -185,7 +185,8 @@ def find_spec_by_hash(content_hash: str, dirs: tuple[str, ...] = SPEC_DIRS) -> P
 
 
 def compare(file: str | Path, plan_file: str | Path, runs: int, store_url: str, *, seed: int = 0,
-            sim_runs: int = 10_000, sampler: str = "empirical", world_file: str | None = None,
+            sim_runs: int = 10_000, sampler: str = "empirical", chain: str = "markov",
+            world_file: str | None = None,
             spec_file: str | Path | None = None, plan_name: str | None = None,
             args: dict[str, Any] | None = None) -> dict[str, Any]:
     """``roll model simulate --compare``: run the real plan ``runs`` times with the spec
@@ -209,7 +210,7 @@ def compare(file: str | Path, plan_file: str | Path, runs: int, store_url: str, 
             raise SpecError(f"no spec under {', '.join(SPEC_DIRS)}/ has the content hash {h} of the spec that "
                             f"recorded {automaton!r}; give it with --spec FILE")
         spec_file = found
-    pred = simulate(model, sim_runs, seed=seed, sampler=sampler)  # bad sampler or model: before any run
+    pred = simulate(model, sim_runs, seed=seed, sampler=sampler, chain=chain)  # bad sampler or model: before any run
     res = collect([spec_file], plan_file, store_url, plan_name=plan_name, runs=runs, seed=seed,
                   world_file=world_file, args=args)
     observed = [a for r in res.runs for a in activations_from_experiences(r.experiences, automaton, r.run_id)]
@@ -221,4 +222,4 @@ def compare(file: str | Path, plan_file: str | Path, runs: int, store_url: str, 
     spec_hash = next(iter(res.spec_hashes.values()), None)
     return {"model": str(file), "automaton": automaton, "plan": str(plan_file), "runs": [r.run_id for r in res.runs],
             "spec": str(spec_file), "spec_hash_matches": spec_hash == model.get("spec_hash"),
-            "sampler": sampler, "simulated": sim_runs, **cal}
+            "sampler": sampler, "chain": chain, "simulated": sim_runs, **cal}

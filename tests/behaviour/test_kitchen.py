@@ -11,7 +11,7 @@ from roll_cli.automata import compile_task_path, load_experience_spec
 from roll_cli.behaviour import anchor_pattern, glob_match
 from roll_cli.core.errors import SpecError, StoreError
 from roll_cli.stages.agenda import agenda
-from roll_cli.stages.model import compare, learn_model
+from roll_cli.stages.model import compare, learn_model, simulate_model
 from roll_cli.stages.run import collect
 from roll_cli.store import open_store
 from tests.behaviour.conftest import GRIP_PLAN, ROOT
@@ -167,7 +167,8 @@ def test_hierarchical_place_phha_on_the_kitchen(place_kitchen_store: str, tmp_pa
 #: mean total duration within 10 % of 4 fresh runs (measured +3.0 %). Its spread is NOT
 #: calibrated: a first-order chain over the modes lets the number of navigations vary
 #: geometrically where the plan fixes it at 7 (predicted sd ~110 s against ~0.5 s
-#: observed; docs/behaviour.md), so only the mean and the failure rate are checked.
+#: observed; docs/behaviour.md). The `sequences` chain (observed mode sequences) keeps
+#: the plan's structure and gives a spread of the order of the training runs' own.
 PLAN_TOL = 0.10
 
 
@@ -189,3 +190,9 @@ def test_plan_level_phha_predicts_the_total_duration(tmp_path: Path) -> None:
     assert cal["spec"].endswith("set_table_episode.yaml") and cal["observed"]["n"] == 4
     assert abs(cal["mean_relative_error"]) <= PLAN_TOL, cal
     assert cal["failure_rate_error"] == pytest.approx(0.0, abs=0.1)
+    # drawing whole observed mode sequences keeps the plan's structure: the same mean,
+    # and a spread of the order of the plan's own (sd 9.3 s over the 6 training runs,
+    # where the person blocked some navigations), not the geometric chain's ~110 s
+    seq = simulate_model(model_file, 5000, seed=1, chain="sequences")
+    assert seq["duration"]["mean"] == pytest.approx(cal["predicted"]["mean"], rel=0.03)
+    assert seq["duration"]["sd"] <= 2 * m["nodes"]["set-table"]["duration"]["sd"]

@@ -167,6 +167,25 @@ def test_monte_carlo_of_a_known_phha() -> None:
     assert simulate(m, 100, seed=3)["durations"] == simulate(m, 100, seed=3)["durations"]  # seeded
 
 
+def test_sequences_chain_replays_observed_mode_sequences() -> None:
+    """chain="sequences": whole observed sequences, weighted; here one of 3 visits of `a`
+    (p 0.25) or one visit (p 0.75): E[total] = 1 + 2 * (0.25 * 3 + 0.75) = 4, and the
+    total takes only the two values 7 and 3 (the geometric chain gives 3, 5, 7, 9, ...)."""
+    m = _hand_model()
+    m["nodes"]["r"]["sequences"] = [{"modes": ["r/a"], "n": 30, "p": 0.75},
+                                    {"modes": ["r/a", "r/a", "r/a"], "n": 10, "p": 0.25}]
+    m = check_model(m)
+    res = simulate(m, 40_000, seed=3, chain="sequences")
+    assert res["chain"] == "sequences" and set(res["durations"]) == {3.0, 7.0}
+    assert res["duration"]["mean"] == pytest.approx(4.0, abs=0.05)
+    assert len(set(simulate(m, 2_000, seed=3)["durations"])) > 2   # the Markov chain is still the default
+    with pytest.raises(SpecError, match="unknown chain"):
+        simulate(m, 10, chain="second-order")
+    m["nodes"]["r"]["sequences"][0]["modes"] = ["r/nope"]
+    with pytest.raises(SpecError, match="unknown mode 'r/nope'"):
+        check_model(m)
+
+
 def test_simulation_of_the_learnt_model_matches_the_data(synthetic: tuple[str, Truth], tmp_path: Path) -> None:
     url, truth = synthetic
     out = tmp_path / "place.json"
@@ -179,6 +198,9 @@ def test_simulation_of_the_learnt_model_matches_the_data(synthetic: tuple[str, T
         # composed from child modes: mean within 3 %, failure rate within 0.02
         assert sim["duration"]["mean"] == pytest.approx(want.mean(), rel=0.03), sampler
         assert sim["failure_rate"] == pytest.approx(m["nodes"]["place"]["failure_rate"], abs=0.02), sampler
+    seq = simulate_model(out, 20_000, seed=1, chain="sequences")  # the observed mode sequences, replayed
+    assert sum(q["n"] for q in m["nodes"]["place"]["sequences"]) == m["nodes"]["place"]["n"]
+    assert seq["duration"]["mean"] == pytest.approx(want.mean(), rel=0.03)
     assert "[*] --> n_place_grip" in res.mermaid and "n_place_grip --> n_place_release : 0.6" in res.mermaid
     assert "digraph phha" in to_dot(m) and to_mermaid(m) == res.mermaid
 
