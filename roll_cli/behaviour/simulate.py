@@ -153,8 +153,8 @@ def simulate(model: Mapping[str, Any], runs: int, *, seed: int = 0, sampler: str
         sampler: ``empirical`` or ``fitted`` (see the module docstring).
         node: Simulate this node instead of the root.
         chain: ``markov`` or ``sequences`` (see the module docstring); ``sequences``
-            needs a model learnt with its samples kept (nodes without sequences fall
-            back to the Markov chain).
+            needs a model learnt with its samples kept (a composite node without
+            sequences is a SpecError).
 
     Returns:
         ``{"node", "runs", "seed", "sampler", "duration": summary, "failure_rate",
@@ -174,6 +174,12 @@ def simulate(model: Mapping[str, Any], runs: int, *, seed: int = 0, sampler: str
     path = node or model["automaton"]
     if path not in model["nodes"]:
         raise SpecError(f"the model has no node {path!r} (nodes: {', '.join(model['nodes'])})")
+    if chain == "sequences":
+        lacking = [p for p, nd in model["nodes"].items()
+                   if nd.get("transitions") and not nd.get("sequences") and (p == path or p.startswith(path + "/"))]
+        if lacking:
+            raise SpecError(f"--chain sequences: the model keeps no observed sequences for {', '.join(lacking)} "
+                            "(learnt before they were kept, or without samples); learn it again with `roll model`")
     sim = _Sim(model["nodes"], random.Random(seed), np.random.default_rng(seed), sampler, chain)
     durs: list[float] = []
     cats: dict[str, int] = {}

@@ -160,8 +160,9 @@ class TaskRecord:
     t_begin: float
     t_end: float | None
     result: Any = None
-    #: Plan calls: the local variables the plan bound (``let``, bind), as they were when
-    #: it ended; its arguments are in ``args``. Empty for other tasks.
+    #: Plan calls: the local variables the plan bound (``let``, bind) and the parameters
+    #: it assigned (``set``), as they were when it ended; its arguments as called are in
+    #: ``args``. Empty for other tasks.
     locals: Mapping[str, Any] = field(default_factory=lambda: EMPTY)
 
 

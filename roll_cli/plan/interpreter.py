@@ -101,9 +101,9 @@ class _Task:
         frame = self.frame
         if frame is None:
             local_vars: Mapping[str, Any] = EMPTY
-        else:  # a plan call: the variables it bound, beside its arguments
+        else:  # a plan call: the variables it bound, and parameters it assigned (`set`)
             args = self.args
-            local_vars = MappingProxyType({k: v for k, v in frame.items() if k not in args})
+            local_vars = MappingProxyType({k: v for k, v in frame.items() if k not in args or v is not args[k]})
         return TaskRecord(self.id, self.parent_id, self.path, self.kind, self.name, self.label,
                           self.args, self.status, self.fclass, self.fmsg, self.t_begin, self.t_end,
                           self.result, local_vars)

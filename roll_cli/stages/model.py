@@ -67,7 +67,7 @@ def learn_model(automaton: str | None, store_url: str, *, plan: str | None = Non
     from roll_cli.store import open_store
 
     learned = learned_specs_of(model_spec) if model_spec else []
-    spec = load_behaviour_spec(model_spec, _checked_functions(learned)) if model_spec else None
+    spec = load_behaviour_spec(model_spec, checked_learned_functions(learned)) if model_spec else None
     automaton = automaton or (spec.automaton if spec else None)
     if not automaton:
         raise SpecError("give --automaton (or a model spec with `automaton:`)")
@@ -154,7 +154,7 @@ def simulate_model(file: str | Path, runs: int, *, seed: int = 0, sampler: str =
     return res
 
 
-def _checked_functions(learned: Sequence[Path]) -> dict[str, Function]:
+def checked_learned_functions(learned: Sequence[Path]) -> dict[str, Function]:
     """Placeholders of the learned functions of ``learned`` (checked without a store), so
     that a behaviour spec's conditions compile before the store is opened."""
     if not learned:

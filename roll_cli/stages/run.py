@@ -270,9 +270,12 @@ def _sqlite_file(store_url: str) -> Path | None:
 def open_for_writing(store_url: str) -> Iterator[Any]:
     """Open (creating if needed) the store a stage writes to.
 
-    If the command fails (a user error, or any exception) before it stored any run, a
-    SQLite store file that this call created is removed again: bad input leaves nothing
-    behind.
+    If the command fails (a user error, or a crash such as a world that cannot load)
+    and the SQLite store file was created by this call and holds no data (no run,
+    experience, abstract row, model or evaluation; spec registrations do not count), it
+    is removed again — unless another process has
+    it open (:func:`roll_cli.store.engine.remove_if_unused`): bad input leaves nothing
+    behind, and a concurrent writer never loses its runs. An interrupt (Ctrl-C) keeps it.
     """
     from roll_cli.store import open_store
 
@@ -281,15 +284,20 @@ def open_for_writing(store_url: str) -> Iterator[Any]:
     store = open_store(store_url, create=True)
     try:
         yield store
-    except BaseException:  # user errors, and crashes too (a world that fails to load)
-        try:
-            wrote = bool(store.runs(limit=1)) if not existed else True
-        except RollError:
-            wrote = True  # cannot tell: keep the file
+    except Exception:
+        empty = False
+        if not existed:
+            try:
+                st = store.stats()
+                # spec registrations alone are not data (a failed learn registers its own)
+                empty = not (st.runs or st.experiences or st.abstract_rows or st.models or st.evaluations)
+            except RollError:
+                empty = False  # cannot tell: keep the file
         store.close()
-        if not existed and not wrote and path is not None:
-            for suffix in ("", "-wal", "-shm", "-journal"):
-                Path(f"{path}{suffix}").unlink(missing_ok=True)
+        if empty and path is not None:
+            from roll_cli.store.engine import remove_if_unused
+
+            remove_if_unused(path)
         raise
     finally:
         store.close()

@@ -60,9 +60,10 @@ def validate_file(path: str | Path, learned: Sequence[str | Path] = ()) -> str:
 
         check_learning_spec(path)
     elif kind == "behaviour":
-        from roll_cli.behaviour import load_behaviour_spec
+        from roll_cli.behaviour import learned_specs_of, load_behaviour_spec
+        from roll_cli.stages.model import checked_learned_functions
 
-        load_behaviour_spec(path)
+        load_behaviour_spec(path, checked_learned_functions(learned_specs_of(path)))
     return kind
 
 

@@ -216,3 +216,45 @@ def make_engine(target: Target) -> sa.Engine:
                                 pool_pre_ping=True)
     except Exception as exc:  # missing driver, bad URL arguments
         raise StoreError(f"cannot use store {target.shown}: {exc}") from None
+
+
+#: Byte of a WAL-mode database's ``-shm`` file on which every open SQLite connection
+#: holds a shared POSIX lock for as long as it is open (the unix VFS's "DMS" lock:
+#: ``UNIX_SHM_BASE`` 120 + ``SQLITE_SHM_NLOCK`` 8).
+_SHM_DMS_BYTE = 128
+
+
+def remove_if_unused(path: Path) -> bool:
+    """Delete a SQLite store file (with its side files) that no other process has open.
+
+    The stages call it for a store their failed command created and never wrote to. A
+    second process may have opened the new file meanwhile: deleting it then would let
+    that process commit runs into an unlinked file, lost without an error. Every open
+    connection of a WAL-mode database holds a shared lock on one byte of its ``-shm``
+    file, so this takes an exclusive lock on that byte first: if it cannot, someone has
+    the store open and it is kept. While the lock is held a newcomer cannot connect
+    (it gets "database is locked", a clear error, not a silent loss).
+
+    Returns:
+        True if the files were removed.
+    """
+    import fcntl
+    import os
+
+    shm = Path(f"{path}-shm")
+    fd = None
+    try:
+        if shm.exists():
+            fd = os.open(shm, os.O_RDWR)
+            try:
+                fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB, 1, _SHM_DMS_BYTE)
+            except OSError:
+                return False  # another connection is open
+        for suffix in ("", "-wal", "-journal", "-shm"):
+            Path(f"{path}{suffix}").unlink(missing_ok=True)
+        return True
+    except OSError:
+        return False
+    finally:
+        if fd is not None:
+            os.close(fd)

@@ -181,6 +181,8 @@ def test_sequences_chain_replays_observed_mode_sequences() -> None:
     assert len(set(simulate(m, 2_000, seed=3)["durations"])) > 2   # the Markov chain is still the default
     with pytest.raises(SpecError, match="unknown chain"):
         simulate(m, 10, chain="second-order")
+    with pytest.raises(SpecError, match="keeps no observed sequences for r"):  # never a silent Markov fallback
+        simulate(check_model(_hand_model()), 10, chain="sequences")
     m["nodes"]["r"]["sequences"][0]["modes"] = ["r/nope"]
     with pytest.raises(SpecError, match="unknown mode 'r/nope'"):
         check_model(m)

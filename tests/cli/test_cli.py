@@ -186,6 +186,22 @@ def test_world_show_writes_png(tmp_path: Path) -> None:
     assert shown["world_name"] == "kitchen" and shown["world"].endswith("kitchen.yaml") and shown["run"] is None
 
 
+def test_spec_validate_behaviour_spec_with_learned_functions(tmp_path: Path) -> None:
+    spec = tmp_path / "beh.yaml"
+    spec.write_text(f"""behaviour-model:
+  automaton: place
+  learned: [{ROOT / 'specs' / 'learn' / 'grip_success.yaml'}]
+  conditions:
+    - node: place/grip
+      given: "grip_success(begin('robot'), begin('object'))"
+      bins: [0, 0.5, 1.0]
+""")
+    assert runner.invoke(app, ["spec", "validate", str(spec)]).exit_code == 0
+    spec.write_text(spec.read_text().replace("  learned:", "  # learned:"))
+    res = runner.invoke(app, ["spec", "validate", str(spec)])
+    assert res.exit_code == 2 and "grip_success" in res.output
+
+
 def test_spec_show_json_lists_automata_and_data() -> None:
     res = roll("spec", "show", "specs/place.yaml", "--json")
     assert res.returncode == 0, res.stderr

@@ -3,8 +3,10 @@ once, ids unique, every run complete (SQLite file and PostgreSQL)."""
 
 from __future__ import annotations
 
+import sqlite3
 import subprocess
 from pathlib import Path
+from typing import Any
 
 import pytest
 import sqlalchemy as sa
@@ -112,3 +114,49 @@ def test_first_opens_race_postgres(pg_available: bool) -> None:
     finally:
         eng.dispose()
     assert errors == []
+
+
+def _second_writer(db: str, created: Any, opened: Any, failed: Any) -> None:
+    """Open the store another process just created, wait until that one has failed,
+    then write (as a second collector would)."""
+    from roll_cli.stages.run import open_for_writing
+
+    created.wait(30)
+    with open_for_writing(db) as s:
+        opened.set()
+        failed.wait(30)
+        s.register_spec("experience", "x", "h" * 64, "text")
+
+
+@pytest.mark.timeout(120)
+def test_a_failed_creator_never_deletes_a_store_another_process_has_open(tmp_path: Path) -> None:
+    """Found by review: the creator of a new store failed (bad input) while a second
+    process had the new file open; deleting it let the second process commit into an
+    unlinked file, lost without an error. The file is now kept while anyone has it open,
+    and still removed when nobody does."""
+    import multiprocessing as mp
+
+    from roll_cli.core.errors import SpecError
+    from roll_cli.stages.run import open_for_writing
+
+    db = str(tmp_path / "new.db")
+    ctx = mp.get_context("spawn")
+    created, opened, failed = ctx.Event(), ctx.Event(), ctx.Event()
+    other = ctx.Process(target=_second_writer, args=(db, created, opened, failed))
+    other.start()
+    try:
+        with pytest.raises(SpecError), open_for_writing(db):
+            created.set()
+            assert opened.wait(60)
+            raise SpecError("bad spec")
+    finally:
+        failed.set()
+        other.join(60)
+    assert other.exitcode == 0
+    with sqlite3.connect(db) as c:
+        assert c.execute("select name from specs").fetchall() == [("x",)]
+    # alone, a failed creator still leaves nothing behind
+    lonely = tmp_path / "lonely.db"
+    with pytest.raises(SpecError), open_for_writing(str(lonely)):
+        raise SpecError("bad spec")
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith("lonely")) == []

@@ -411,6 +411,22 @@ def test_plan_calls_arguments_defaults_return_values_labels(tmp_path: Path) -> N
     assert dict(by_path["/main/go-to/navigate"].locals) == {}   # primitives have arguments only
 
 
+def test_task_locals_keep_a_reassigned_parameter(tmp_path: Path) -> None:
+    summary, _ = run(tmp_path, """
+        plans:
+          main:
+            body:
+              - sub: {n: 1}
+          sub:
+            params: [n]
+            body:
+              - set: {n: "n + 41"}
+              - let: {m: n}
+        """, ticks=False)
+    sub = next(t for t in summary.tasks if t.path == "/main/sub")
+    assert dict(sub.args) == {"n": 1} and dict(sub.locals) == {"n": 42, "m": 42}
+
+
 def test_return_inside_par_ends_plan_and_cancels_branches(tmp_path: Path) -> None:
     summary, rec = run(tmp_path, """
         plans:
