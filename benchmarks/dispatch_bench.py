@@ -50,14 +50,20 @@ def _best(fn: Callable[[], None]) -> float:
     return best / REPS
 
 
-def measure(n: int) -> tuple[float, float]:
-    """(ns per begin+end of a non-matching task, ns per tick with nothing active)."""
+def _setup(n: int, name: str, kind: TaskKind) -> tuple[AutomataListener, TaskBegan, TaskEnded]:
+    """A listener with ``n`` automata and the begin/end events of one task ``name``."""
     spec = load_experience_text(spec_text(n), f"bench{n}.yaml")
     lst = AutomataListener([spec], fluents=_Fluents())
-    task = TaskInfo(id=7, parent_id=3, path="/root/seq/navigate", kind=TaskKind.PRIMITIVE, name="navigate",
+    task = TaskInfo(id=7, parent_id=3, path=f"/root/seq/{name}", kind=kind, name=name,
                     args=MappingProxyType({"goal": 1}))
     began = TaskBegan(task=task, time=1.0, scope=MappingProxyType({}))
     ended = TaskEnded(task=task, time=2.0, status=TaskStatus.SUCCEEDED)
+    return lst, began, ended
+
+
+def measure(n: int) -> tuple[float, float]:
+    """(ns per begin+end of a non-matching task, ns per tick with nothing active)."""
+    lst, began, ended = _setup(n, "navigate", TaskKind.PRIMITIVE)
     tick = Tick(index=1, time=1.0, fluents=_Fluents())
     on_begin, on_end, on_tick = lst.on_task_begin, lst.on_task_end, lst.on_tick
 
@@ -83,12 +89,7 @@ MATCH_REPS = 20_000
 def measure_matching(n: int) -> float:
     """ns per begin+end of a task that one of ``n`` automata matches: the activation is
     opened, one begin datum (a fluent) and one end datum (the status) are recorded."""
-    spec = load_experience_text(spec_text(n), f"bench{n}.yaml")
-    lst = AutomataListener([spec], fluents=_Fluents())
-    task = TaskInfo(id=7, parent_id=3, path="/root/seq/p0", kind=TaskKind.PLAN, name="p0",
-                    args=MappingProxyType({"goal": 1}))
-    began = TaskBegan(task=task, time=1.0, scope=MappingProxyType({}))
-    ended = TaskEnded(task=task, time=2.0, status=TaskStatus.SUCCEEDED)
+    lst, began, ended = _setup(n, "p0", TaskKind.PLAN)
     on_begin, on_end = lst.on_task_begin, lst.on_task_end
     best = float("inf")
     for _ in range(ROUNDS):

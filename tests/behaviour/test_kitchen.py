@@ -135,7 +135,8 @@ def test_compare_needs_the_spec(nav_store: str, tmp_path: Path) -> None:
 PLACE_TOL = 0.05
 
 
-def test_hierarchical_place_phha_on_the_kitchen(place_kitchen_store: str, tmp_path: Path) -> None:
+def test_hierarchical_place_phha_on_the_kitchen(place_kitchen_store: str, tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
     model_file = tmp_path / "place.json"
     spec = tmp_path / "grip_distance.yaml"
     spec.write_text("behaviour-model:\n  conditions:\n    - node: place/grip\n"
@@ -152,12 +153,8 @@ def test_hierarchical_place_phha_on_the_kitchen(place_kitchen_store: str, tmp_pa
     assert place["residual"]["mean"] == pytest.approx(place["duration"]["mean"] - kids, abs=1e-6)
     (cond,) = m["conditions"]
     assert sum(r["n"] for r in cond["rows"]) == 9 and cond["evaluation_errors"] == 0
-    cwd = os.getcwd()
-    os.chdir(ROOT)
-    try:
-        cal = compare(model_file, ROOT / "plans" / "cook_pasta.yaml", 3, str(tmp_path / "fresh.db"), seed=10)
-    finally:
-        os.chdir(cwd)
+    monkeypatch.chdir(ROOT)  # the spec is found by its content hash under specs/
+    cal = compare(model_file, ROOT / "plans" / "cook_pasta.yaml", 3, str(tmp_path / "fresh.db"), seed=10)
     assert cal["spec"].endswith("place.yaml") and cal["observed"]["n"] == 9
     assert abs(cal["mean_relative_error"]) <= PLACE_TOL, cal
     assert cal["failure_rate_error"] == pytest.approx(0.0, abs=0.1)
@@ -172,7 +169,7 @@ def test_hierarchical_place_phha_on_the_kitchen(place_kitchen_store: str, tmp_pa
 PLAN_TOL = 0.10
 
 
-def test_plan_level_phha_predicts_the_total_duration(tmp_path: Path) -> None:
+def test_plan_level_phha_predicts_the_total_duration(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     store = str(tmp_path / "episodes.db")
     spec = ROOT / "specs" / "set_table_episode.yaml"
     res = collect([spec], ROOT / "plans" / "set_table.yaml", store, runs=6, seed=0)
@@ -181,12 +178,8 @@ def test_plan_level_phha_predicts_the_total_duration(tmp_path: Path) -> None:
     m = learn_model("set-table", store, out=model_file).model
     assert set(m["nodes"]) == {"set-table", "set-table/navigation", "set-table/grip", "set-table/release"}
     assert m["nodes"]["set-table/navigation"]["n"] == 6 * 7
-    cwd = os.getcwd()
-    os.chdir(ROOT)
-    try:
-        cal = compare(model_file, ROOT / "plans" / "set_table.yaml", 4, str(tmp_path / "fresh.db"), seed=100)
-    finally:
-        os.chdir(cwd)
+    monkeypatch.chdir(ROOT)
+    cal = compare(model_file, ROOT / "plans" / "set_table.yaml", 4, str(tmp_path / "fresh.db"), seed=100)
     assert cal["spec"].endswith("set_table_episode.yaml") and cal["observed"]["n"] == 4
     assert abs(cal["mean_relative_error"]) <= PLAN_TOL, cal
     assert cal["failure_rate_error"] == pytest.approx(0.0, abs=0.1)

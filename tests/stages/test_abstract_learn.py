@@ -363,8 +363,8 @@ def test_learn_without_data_on_a_new_store_leaves_no_file(tmp_path: Path, specs:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["abstract", "learn"]
 
 
-TOUR = """\
-plans:
+#: ``go`` of PLAN, called twice by one plan.
+TOUR = PLAN + """\
   tour:
     params: [a, b]
     body:
@@ -375,12 +375,6 @@ plans:
         label: second
         bind: eta2
       - return: "[eta1, eta2]"
-  go:
-    params: [goal]
-    body:
-      - let: {eta: "nav_time(fluent('robot'), goal, fluent('carrying'))"}
-      - navigate: {goal: goal}
-      - return: eta
 """
 
 

@@ -9,29 +9,13 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import pytest
-import typer
-from typer.testing import CliRunner
 
-from roll_cli.cli.store_cmd import store_app
 from roll_cli.stages.store_admin import parse_duration, parse_ref
 from roll_cli.store import open_store
 from tests.store import factory
+from tests.store.cli import roll_store as _roll
 
 H = "d" * 64
-app = typer.Typer()
-app.add_typer(store_app, name="store")
-runner = CliRunner()
-
-
-@pytest.fixture(autouse=True)
-def _no_env_store(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.delenv("ROLL_STORE", raising=False)
-
-
-def _roll(*args: str) -> tuple[int, str, str]:
-    r = runner.invoke(app, ["store", *args], env={"COLUMNS": "200"})
-    assert r.exception is None or isinstance(r.exception, SystemExit), r.exception
-    return r.exit_code, r.stdout, r.stderr
 
 
 def _fill(url: str) -> tuple[int, int]:
