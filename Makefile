@@ -23,7 +23,7 @@ test: lint
 	$(BIN)/pytest -q
 
 experiment: $(STAMP)
-	$(BIN)/roll experiment figure7
+	$(BIN)/roll experiment figure7 --force
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run

@@ -7,7 +7,16 @@ from typing import Annotated
 
 import typer
 
-from roll_cli.cli.common import JsonOpt, StoreOpt, print_json, store_url, user_errors
+from roll_cli.cli.common import (
+    ForceOpt,
+    JsonOpt,
+    LockTimeoutOpt,
+    StoreOpt,
+    lock_timeout,
+    print_json,
+    store_url,
+    user_errors,
+)
 
 
 def _s(x: float | None) -> str:
@@ -17,17 +26,20 @@ def _s(x: float | None) -> str:
 @user_errors
 def agenda(
     store: StoreOpt = None,
+    lock_wait: LockTimeoutOpt = None,
     min_count: Annotated[int, typer.Option("--min-count", min=1, help="Fewest tasks in a context (and elsewhere) to test it.")] = 5,
     alpha: Annotated[float, typer.Option("--alpha", min=0.0, max=1.0, help="Adjusted p-value for a finding.")] = 0.05,
     correction: Annotated[str, typer.Option("--correction", help="bh (Benjamini-Hochberg) or holm.")] = "bh",
     plan: Annotated[str | None, typer.Option("--plan", help="Only runs of this plan (name).")] = None,
     out: Annotated[Path | None, typer.Option("--out", help="Write one experience spec per finding into this directory.")] = None,
+    force: ForceOpt = False,
     json_out: JsonOpt = False,
 ) -> None:
     """The learning agenda: tasks that fail more often or take longer in one context, with specs to learn them."""
     from roll_cli.stages.agenda import agenda as stage
 
-    result = stage(store_url(store), min_count=min_count, alpha=alpha, correction=correction, out=out, plan=plan)
+    result = stage(store_url(store), min_count=min_count, alpha=alpha, correction=correction, out=out, plan=plan,
+                   force=force, lock_timeout=lock_timeout(lock_wait))
     if json_out:
         print_json(result.to_json())
         return

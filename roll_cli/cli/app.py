@@ -12,7 +12,16 @@ from typing import Annotated, Any
 import typer
 from rich.markup import escape
 
-from roll_cli.cli.common import JsonOpt, StoreOpt, print_json, store_url, user_errors
+from roll_cli.cli.common import (
+    ForceOpt,
+    JsonOpt,
+    LockTimeoutOpt,
+    StoreOpt,
+    lock_timeout,
+    print_json,
+    store_url,
+    user_errors,
+)
 from roll_cli.core.enums import RunStatus
 from roll_cli.core.errors import SpecError
 
@@ -60,6 +69,7 @@ def run(
     world: WorldOpt = None,
     seed: SeedOpt = 0,
     store: StoreOpt = None,
+    lock_wait: LockTimeoutOpt = None,
     gui: Annotated[bool, typer.Option("--gui", help="Open pybullet's GUI (needs a display).")] = False,
     record_all: Annotated[bool, typer.Option("--record-all", help="Log every fluent at every tick (the XAVIER approach, for comparison).")] = False,
     learned: LearnedOpt = None,
@@ -71,11 +81,12 @@ def run(
     from roll_cli.stages import run as stage
     from roll_cli.stages.session import parse_args_yaml
 
+    wait = lock_timeout(lock_wait)
     with err_console.status("starting", spinner="dots") as status:
         listeners = [] if json_out else [SimProgress(status)]
         result = stage.run(plan, store_url(store), plan_name=plan_name, seed=seed, world_file=world,
                            args=parse_args_yaml(args), gui=gui, learned_specs=learned or (), record_all=record_all,
-                           listeners=listeners, trace=trace)
+                           listeners=listeners, trace=trace, lock_timeout=wait)
     if json_out:
         print_json(result.to_json())
     else:
@@ -97,6 +108,7 @@ def collect(
     world: WorldOpt = None,
     args: ArgsOpt = None,
     store: StoreOpt = None,
+    lock_wait: LockTimeoutOpt = None,
     learned: LearnedOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
@@ -105,10 +117,13 @@ def collect(
     from roll_cli.stages import run as stage
     from roll_cli.stages.session import parse_args_yaml
 
+    wait = lock_timeout(lock_wait)
+    plan_args = parse_args_yaml(args)
     with progress_bar("collecting", runs, enabled=not json_out) as advance:
         result = stage.collect(spec, plan, store_url(store), plan_name=plan_name, runs=runs, seed=seed,
-                               world_file=world, args=parse_args_yaml(args), learned_specs=learned or (),
-                               on_run=lambda r: advance(1, f"run {r.run_id}: {r.summary.status}"))
+                               world_file=world, args=plan_args, learned_specs=learned or (),
+                               on_run=lambda r: advance(1, f"run {r.run_id}: {r.summary.status}"), lock_timeout=wait,
+                               on_start=lambda: advance(0))
     if json_out:
         print_json(result.to_json())
         return
@@ -126,12 +141,13 @@ def collect(
 def abstract(
     spec: Annotated[Path, typer.Option("--spec", help="Abstraction spec file.")],
     store: StoreOpt = None,
+    lock_wait: LockTimeoutOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Turn raw experiences into abstract ones (incrementally) and store them."""
     from roll_cli.stages.abstract import abstract as stage
 
-    _show("abstraction", stage(spec, store_url(store)).to_json(), json_out)
+    _show("abstraction", stage(spec, store_url(store), lock_timeout=lock_timeout(lock_wait)).to_json(), json_out)
 
 
 @app.command()
@@ -139,12 +155,18 @@ def abstract(
 def learn(
     spec: Annotated[Path, typer.Option("--spec", help="Learning problem spec file.")],
     store: StoreOpt = None,
+    lock_wait: LockTimeoutOpt = None,
+    fit_budget: Annotated[float | None, typer.Option(
+        "--fit-budget", min=0.001, metavar="SECONDS",
+        help="Seconds the learner may train (cross-validation and fit) before it is stopped and nothing is "
+             "stored (default: the spec's learner.fit-budget, else 600).")] = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Train a learning problem's model on its experience and store it (skops)."""
     from roll_cli.stages.learn import learn as stage
 
-    _show("learned", stage(spec, store_url(store)).to_json(), json_out)
+    _show("learned", stage(spec, store_url(store), lock_timeout=lock_timeout(lock_wait),
+                           fit_budget=fit_budget).to_json(), json_out)
 
 
 def _show(title: str, data: dict[str, Any], json_out: bool) -> None:
@@ -168,6 +190,7 @@ def evaluate(
     seed: SeedOpt = 0,
     world: WorldOpt = None,
     store: StoreOpt = None,
+    lock_wait: LockTimeoutOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Run a plan and compare learned models and programmed functions with what happened."""
@@ -175,7 +198,7 @@ def evaluate(
     from roll_cli.stages.evaluate import evaluate as stage
 
     result = stage(model, plan, store_url(store), plan_name=plan_name, baselines=baseline or (), runs=runs,
-                   seed=seed, world_file=world)
+                   seed=seed, world_file=world, lock_timeout=lock_timeout(lock_wait))
     if json_out:
         print_json(result.to_json())
     else:
@@ -192,6 +215,7 @@ def figure7(
     out: Annotated[Path, typer.Option("--out")] = Path("data/results/figure7"),
     jobs: Annotated[int, typer.Option("--jobs", min=1)] = 2,
     artificial: Annotated[int, typer.Option("--artificial", min=1, help="Random navigation tasks per iteration.")] = 30,
+    force: ForceOpt = False,
     json_out: JsonOpt = False,
 ) -> None:
     """Reproduce Figure 7: natural against artificial experience against the programmed function."""
@@ -207,7 +231,7 @@ def figure7(
     with progress_bar(f"figure 7 ({len(seed_list)} seed(s))", iterations * len(set(seed_list)),
                       enabled=not json_out) as advance:
         result = stage(seed_list, iterations=iterations, switch_at=switch_at, out=out, jobs=jobs,
-                       artificial=artificial, on_iteration=lambda s, i: advance(1, f"seed {s}, iteration {i}"))
+                       artificial=artificial, force=force, on_iteration=lambda s, i: advance(1, f"seed {s}, iteration {i}"))
     if json_out:
         print_json(result.to_json())
     else:
@@ -220,6 +244,9 @@ def figure7(
 def spec_validate(
     files: Annotated[list[Path], typer.Argument(help="Spec, plan or world files.")],
     learned: LearnedOpt = None,
+    plan: Annotated[Path | None, typer.Option(
+        "--plan", help="Check experience specs against this plan file, as roll collect --plan does.")] = None,
+    world: WorldOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Check spec, plan and world files against their JSON Schemas and load them fully
@@ -233,7 +260,8 @@ def spec_validate(
     results: list[dict[str, Any]] = []
     for f in files:
         try:
-            results.append({"file": str(f), "kind": validate_file(f, learned or ()), "ok": True})
+            results.append({"file": str(f), "kind": validate_file(f, learned or (), plan=plan, world=world),
+                            "ok": True})
         except RollError as exc:
             results.append({"file": str(f), "kind": None, "ok": False, "error": str(exc),
                             "line": exc.line})
@@ -277,13 +305,16 @@ def world_show(
     out: Annotated[Path, typer.Option("--out", help="PNG file to write.")],
     world: WorldOpt = None,
     run_id: Annotated[int | None, typer.Option("--run", help="Draw the robot's driven path of this stored run.")] = None,
+    force: ForceOpt = False,
     store: StoreOpt = None,
+    lock_wait: LockTimeoutOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Draw a top-down map of a world (furniture, places, objects, a run's path) as PNG."""
     from roll_cli.stages.specs import draw_world_map
 
-    drawn = draw_world_map(world, out, run_id=run_id, store_url=store_url(store) if run_id is not None else None)
+    drawn = draw_world_map(world, out, run_id=run_id, store_url=store_url(store), force=force,
+                           lock_timeout=lock_timeout(lock_wait))
     if json_out:
         print_json(drawn.to_json())
     else:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import json
 import os
 import sys
 from collections.abc import Callable
@@ -21,11 +20,41 @@ DEFAULT_STORE = "data/roll.db"
 StoreOpt = Annotated[str | None, typer.Option("--store", help="SQLAlchemy URL or SQLite path "
                                               "(env ROLL_STORE; default data/roll.db)")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as JSON.")]
+LockTimeoutOpt = Annotated[float | None, typer.Option(
+    "--lock-timeout", metavar="SECONDS",
+    help="How long to wait while another process holds the SQLite store's lock "
+         "(env ROLL_LOCK_TIMEOUT; default 30).")]
+LOCK_TIMEOUT_ENV = "ROLL_LOCK_TIMEOUT"
+ForceOpt = Annotated[bool, typer.Option("--force", help="Replace existing output files (never the store or an input).")]
 
 
 def store_url(store: str | None) -> str:
     """The store to use: ``--store``, else ``$ROLL_STORE``, else ``data/roll.db``."""
     return store or os.environ.get("ROLL_STORE") or DEFAULT_STORE
+
+
+def lock_timeout(value: float | None) -> float | None:
+    """The lock timeout to use: ``--lock-timeout``, else ``$ROLL_LOCK_TIMEOUT``, else
+    ``None`` (the store's default, 30 s).
+
+    Raises:
+        RollError: Not a finite number of seconds >= 0.
+    """
+    import math
+
+    where = "--lock-timeout"
+    if value is None:
+        env = os.environ.get(LOCK_TIMEOUT_ENV, "").strip()
+        if not env:
+            return None
+        where = LOCK_TIMEOUT_ENV
+        try:
+            value = float(env)
+        except ValueError:
+            raise RollError(f"{where} must be a number of seconds, not {env[:40]!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise RollError(f"{where} must be a finite number of seconds >= 0, not {value}")
+    return float(value)
 
 
 def user_errors(fn: F) -> F:
@@ -66,7 +95,7 @@ def _error(message: str) -> None:
 
 
 def print_json(data: Any) -> None:
-    """Print a result as JSON on stdout."""
-    from roll_cli.core.values import to_plain
+    """Print a result as strict JSON on stdout (non-finite numbers as "inf"/"-inf"/"nan")."""
+    from roll_cli.core.values import strict_json
 
-    sys.stdout.write(json.dumps(to_plain(data), indent=2, sort_keys=False) + "\n")
+    sys.stdout.write(strict_json(data, indent=2) + "\n")

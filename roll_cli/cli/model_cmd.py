@@ -7,7 +7,16 @@ from typing import Annotated, Any
 
 import typer
 
-from roll_cli.cli.common import JsonOpt, StoreOpt, print_json, store_url, user_errors
+from roll_cli.cli.common import (
+    ForceOpt,
+    JsonOpt,
+    LockTimeoutOpt,
+    StoreOpt,
+    lock_timeout,
+    print_json,
+    store_url,
+    user_errors,
+)
 
 model_app = typer.Typer(
     help="Probabilistic hierarchical hybrid automata (PHHA): learn one from stored experiences "
@@ -57,7 +66,9 @@ def model(
     plan: Annotated[str | None, typer.Option("--plan", help="Only experiences of runs of this plan (name or plan file).")] = None,
     spec: Annotated[Path | None, typer.Option("--spec", help="Behaviour model spec (behaviour-model: conditions).")] = None,
     out: Annotated[Path | None, typer.Option("--out", help="Write the model JSON here (and .mmd, and .png when dot exists).")] = None,
+    force: ForceOpt = False,
     store: StoreOpt = None,
+    lock_wait: LockTimeoutOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Learn a PHHA from stored experiences: transition, outcome and duration distributions."""
@@ -66,7 +77,8 @@ def model(
     from roll_cli.cli.render import console
     from roll_cli.stages.model import learn_model
 
-    result = learn_model(automaton, store_url(store), plan=plan, model_spec=spec, out=out)
+    result = learn_model(automaton, store_url(store), plan=plan, model_spec=spec, out=out, force=force,
+                         lock_timeout=lock_timeout(lock_wait))
     if json_out:
         print_json(result.to_json())
         return
@@ -107,6 +119,7 @@ def simulate(
     spec: Annotated[Path | None, typer.Option("--spec", help="Experience spec for --compare (default: found by hash in specs/).")] = None,
     sim_runs: Annotated[int, typer.Option("--simulations", min=1, help="Simulated activations for --compare.")] = 10000,
     store: StoreOpt = None,
+    lock_wait: LockTimeoutOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Monte Carlo sampling of a PHHA: predicted duration and failure rate (and calibration with --compare)."""
@@ -131,7 +144,8 @@ def simulate(
     from roll_cli.stages.session import parse_args_yaml
 
     res = stage(file, compare, runs, store_url(store), seed=seed, sim_runs=sim_runs, sampler=sampler, chain=chain,
-                world_file=world, spec_file=spec, plan_name=plan_name, args=parse_args_yaml(args))
+                world_file=world, spec_file=spec, plan_name=plan_name, args=parse_args_yaml(args),
+                lock_timeout=lock_timeout(lock_wait))
     if json_out:
         print_json(res)
         return

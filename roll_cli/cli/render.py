@@ -7,7 +7,14 @@ from contextlib import contextmanager
 from typing import Any
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 from rich.table import Table
 from rich.tree import Tree
 
@@ -97,21 +104,33 @@ def rows_table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]
 
 @contextmanager
 def progress_bar(description: str, total: int | None, *, enabled: bool = True) -> Iterator[Any]:
-    """A rich progress bar on stderr; yields a callable ``advance(n=1, description=None)``."""
+    """A rich progress bar on stderr; yields a callable ``advance(n=1, description=None)``.
+
+    The bar is drawn from the first call of ``advance`` (``advance(0)`` draws it without
+    counting), so a command that refuses its input before it starts prints no bar.
+    """
     if not enabled:
         yield lambda n=1, description=None: None
         return
-    with Progress(TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), console=err_console, transient=False) as prog:
-        task = prog.add_task(description, total=total)
+    prog = Progress(TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TimeElapsedColumn(), TimeRemainingColumn(), console=err_console, transient=False)
+    task = prog.add_task(description, total=total)
+    started = False
 
-        def advance(n: int = 1, description: str | None = None) -> None:
-            if description:
-                prog.update(task, description=description)
-            prog.update(task, advance=n)
+    def advance(n: int = 1, description: str | None = None) -> None:
+        nonlocal started
+        if not started:
+            prog.start()
+            started = True
+        if description:
+            prog.update(task, description=description)
+        prog.update(task, advance=n)
 
+    try:
         yield advance
-
+    finally:
+        if started:
+            prog.stop()
 
 
 class SimProgress(PlanListener):

@@ -9,8 +9,18 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 import typer
+from rich.markup import escape
 
-from roll_cli.cli.common import JsonOpt, StoreOpt, print_json, store_url, user_errors
+from roll_cli.cli.common import (
+    ForceOpt,
+    JsonOpt,
+    LockTimeoutOpt,
+    StoreOpt,
+    lock_timeout,
+    print_json,
+    store_url,
+    user_errors,
+)
 from roll_cli.core.errors import SpecError
 
 store_app = typer.Typer(
@@ -41,11 +51,11 @@ def _ts(v: Any) -> str:
 
 @store_app.command("init")
 @user_errors
-def init_cmd(store: StoreOpt = None, json_out: JsonOpt = False) -> None:
+def init_cmd(store: StoreOpt = None, lock_wait: LockTimeoutOpt = None, json_out: JsonOpt = False) -> None:
     """Create the store (all migrations); an existing store is only checked."""
     from roll_cli.stages import store_admin
 
-    res = store_admin.init_store(store_url(store))
+    res = store_admin.init_store(store_url(store), lock_timeout=lock_timeout(lock_wait))
     if json_out:
         print_json(res)
         return
@@ -55,11 +65,11 @@ def init_cmd(store: StoreOpt = None, json_out: JsonOpt = False) -> None:
 
 @store_app.command("upgrade")
 @user_errors
-def upgrade_cmd(store: StoreOpt = None, json_out: JsonOpt = False) -> None:
+def upgrade_cmd(store: StoreOpt = None, lock_wait: LockTimeoutOpt = None, json_out: JsonOpt = False) -> None:
     """Upgrade the store's schema to this roll's (a new store is created)."""
     from roll_cli.stages import store_admin
 
-    res = store_admin.upgrade_store(store_url(store))
+    res = store_admin.upgrade_store(store_url(store), lock_timeout=lock_timeout(lock_wait))
     if json_out:
         print_json(res)
         return
@@ -71,7 +81,7 @@ def upgrade_cmd(store: StoreOpt = None, json_out: JsonOpt = False) -> None:
 
 @store_app.command("runs")
 @user_errors
-def runs_cmd(store: StoreOpt = None,
+def runs_cmd(store: StoreOpt = None, lock_wait: LockTimeoutOpt = None,
              limit: Annotated[int | None, typer.Option("--limit", "-n", help="Show only the newest N runs.")] = None,
              json_out: JsonOpt = False) -> None:
     """List runs, newest first; cut-off runs show as incomplete."""
@@ -79,7 +89,7 @@ def runs_cmd(store: StoreOpt = None,
 
     from roll_cli.stages import store_admin
 
-    rows = store_admin.list_runs(store_url(store), limit=limit)
+    rows = store_admin.list_runs(store_url(store), limit=limit, lock_timeout=lock_timeout(lock_wait))
     if json_out:
         print_json([r.to_json() for r in rows])
         return
@@ -96,14 +106,29 @@ def runs_cmd(store: StoreOpt = None,
 @user_errors
 def show_cmd(ref: Annotated[str, typer.Argument(metavar="RUN_OR_EXPERIENCE",
                                                 help="run:12, exp:40, or a bare run id")],
-             store: StoreOpt = None, json_out: JsonOpt = False) -> None:
-    """Show a run (metadata, task tree, experiences) or one experience with its children."""
+             limit: Annotated[int, typer.Option("--limit", "-n", min=0,
+                                                help="At most N tasks, or N values and N children per activation.")] = 100,
+             show_all: Annotated[bool, typer.Option("--all", help="Everything, streamed (no limit).")] = False,
+             store: StoreOpt = None, lock_wait: LockTimeoutOpt = None, json_out: JsonOpt = False) -> None:
+    """Show a run (metadata, task tree, experiences) or one experience with its children.
+    Output is bounded by --limit; what is left out is counted ("... N more")."""
     from rich.table import Table
     from rich.tree import Tree
 
     from roll_cli.stages import store_admin
 
-    shown = store_admin.show(store_url(store), ref)
+    url = store_url(store)
+    kind, ident = store_admin.parse_ref(ref)
+    if show_all and kind == "experience":
+        events = store_admin.stream_experience(url, ident, lock_timeout=lock_timeout(lock_wait))
+        if json_out:
+            import sys
+
+            store_admin.write_experience_json(events, sys.stdout.write)
+        else:
+            _print_experience_stream(events)
+        return
+    shown = store_admin.show(url, ref, limit=None if show_all else limit, lock_timeout=lock_timeout(lock_wait))
     if json_out:
         print_json(shown.to_json())
         return
@@ -119,47 +144,70 @@ def show_cmd(ref: Annotated[str, typer.Argument(metavar="RUN_OR_EXPERIENCE",
                      ("started (UTC)", _ts(r.wall_start)), ("ended (UTC)", _ts(r.wall_end)),
                      ("sim time", f"{r.sim_time:.2f} s" if r.sim_time is not None else "—"),
                      ("roll", r.roll_version), ("host", r.host or "—")):
-            t.add_row(k, str(v))
+            t.add_row(k, escape(str(v)))
         for a, n in shown.experience_counts:
-            t.add_row(f"experiences {a}", str(n))
+            t.add_row(f"experiences {escape(a)}", str(n))
         con.print(t)
         if shown.tasks:
             nodes: dict[int | None, Any] = {None: Tree(f"task tree of run {r.id}")}
             for task in shown.tasks:
                 dur = f"{task.t_end - task.t_begin:.2f} s" if task.t_end is not None else "—"
-                fail = f" [red]{task.failure_class}[/]" if task.failure_class else ""
+                fail = f" [red]{escape(task.failure_class)}[/]" if task.failure_class else ""
                 parent = nodes.get(task.parent_id, nodes[None])
-                nodes[task.id] = parent.add(f"[dim]{task.kind}[/] [bold]{task.name}[/]  {dur}  "
+                nodes[task.id] = parent.add(f"[dim]{task.kind}[/] [bold]{escape(task.name)}[/]  {dur}  "
                                             f"{_status(task.status)}{fail}")
+            if shown.tasks_omitted:
+                nodes[None].add(f"[dim]… {shown.tasks_omitted} more tasks (--limit, --all)[/]")
             con.print(nodes[None])
         return
     e = shown.experience
 
-    def label(x: Any) -> str:
-        dur = f"{x.duration:.2f} s" if x.duration is not None else "cut off"
-        return f"[bold]{x.automaton}[/] #{x.id} (run {x.run_id}, occurrence {x.occurrence})  {dur}  {_status(x.outcome)}"
-
     def add(node: Any, x: Any) -> None:
         for d in x.data:
-            seq = f"[{d.seq}]" if str(d.event) == "interval" else ""
-            node.add(f"[cyan]{d.name}@{d.event}{seq}[/] t={d.t:.2f}: {d.value!r}")
+            node.add(_datum_line(d))
+        if x.data_omitted:
+            node.add(f"[dim]… {x.data_omitted} more values (--limit, --all)[/]")
         for c in x.children:
-            add(node.add(label(c)), c)
+            add(node.add(_exp_label(c)), c)
+        if x.children_omitted:
+            node.add(f"[dim]… {x.children_omitted} more children (--limit, --all)[/]")
 
-    root = Tree(label(e))
+    root = Tree(_exp_label(e))
     add(root, e)
     con.print(root)
 
 
+def _exp_label(x: Any) -> str:
+    dur = f"{x.duration:.2f} s" if x.duration is not None else "cut off"
+    return (f"[bold]{escape(x.automaton)}[/] #{x.id} (run {x.run_id}, occurrence {x.occurrence})  {dur}  "
+            f"{_status(x.outcome)}")
+
+
+def _datum_line(d: Any) -> str:
+    seq = f"[{d.seq}]" if str(d.event) == "interval" else ""
+    return f"[cyan]{escape(d.name)}@{d.event}{escape(seq)}[/] t={d.t:.2f}: {escape(repr(d.value))}"
+
+
+def _print_experience_stream(events: Any) -> None:
+    """``show exp:N --all``: one line per activation and value, indented by depth, printed
+    as it is read (a rich tree would hold everything in memory first)."""
+    con = _console()
+    for ev in events:
+        if ev.kind == "begin":
+            con.print("  " * ev.depth + _exp_label(ev.experience), soft_wrap=True)
+        elif ev.kind == "datum":
+            con.print("  " * (ev.depth + 1) + _datum_line(ev.datum), soft_wrap=True)
+
+
 @store_app.command("stats")
 @user_errors
-def stats_cmd(store: StoreOpt = None, json_out: JsonOpt = False) -> None:
+def stats_cmd(store: StoreOpt = None, lock_wait: LockTimeoutOpt = None, json_out: JsonOpt = False) -> None:
     """Counts of runs, experiences per automaton, data values, models."""
     from rich.table import Table
 
     from roll_cli.stages import store_admin
 
-    st = store_admin.store_stats(store_url(store))
+    st = store_admin.store_stats(store_url(store), lock_timeout=lock_timeout(lock_wait))
     if json_out:
         print_json(st.to_json())
         return
@@ -180,7 +228,8 @@ def export_cmd(automaton: Annotated[str, typer.Option("--automaton", "-a", help=
                fmt: Annotated[str, typer.Option("--format", "-f", help="csv, jsonl or parquet (needs pyarrow).")] = "csv",
                out: Annotated[str | None, typer.Option("--out", "-o", help="Output file (default: stdout).")] = None,
                spec_hash: Annotated[str | None, typer.Option("--spec-hash", help="Spec version (default: the newest).")] = None,
-               store: StoreOpt = None, json_out: JsonOpt = False) -> None:
+               force: ForceOpt = False, store: StoreOpt = None, lock_wait: LockTimeoutOpt = None,
+               json_out: JsonOpt = False) -> None:
     """Export one row per activation of an automaton (columns datum@event). With --out and
     --json, the summary (file, rows, columns) is printed as JSON."""
     import sys
@@ -189,7 +238,8 @@ def export_cmd(automaton: Annotated[str, typer.Option("--automaton", "-a", help=
 
     if json_out and out is None:
         raise SpecError("--json summarises an export to a file: give --out (without it the rows go to stdout)")
-    res = store_admin.export(store_url(store), automaton, fmt, out, spec_hash=spec_hash, stdout=sys.stdout)
+    res = store_admin.export(store_url(store), automaton, fmt, out, spec_hash=spec_hash, stdout=sys.stdout,
+                             force=force, lock_timeout=lock_timeout(lock_wait))
     if json_out:
         print_json({"out": res["out"], "rows": res["rows"], "columns": list(res["columns"])})
     elif res["out"] is not None:
@@ -205,11 +255,12 @@ def prune_cmd(older_than: Annotated[str | None, typer.Option("--older-than", hel
               keep_last: Annotated[int | None, typer.Option("--keep-last", help="Keep the newest N activations.")] = None,
               automaton: Annotated[str | None, typer.Option("--automaton", "-a",
                                                             help="Only this automaton (default: the root activations of all).")] = None,
-              store: StoreOpt = None, json_out: JsonOpt = False) -> None:
+              store: StoreOpt = None, lock_wait: LockTimeoutOpt = None, json_out: JsonOpt = False) -> None:
     """Remove old activations with their children and data (one transaction)."""
     from roll_cli.stages import store_admin
 
-    n = store_admin.prune(store_url(store), older_than=older_than, keep_last=keep_last, automaton=automaton)
+    n = store_admin.prune(store_url(store), older_than=older_than, keep_last=keep_last, automaton=automaton,
+                          lock_timeout=lock_timeout(lock_wait))
     if json_out:
         print_json({"removed": n})
         return

@@ -179,7 +179,7 @@ def update(store: Any, a: Abstraction) -> AbstractResult:
         below=below)
 
 
-def abstract(spec: str | Path, store_url: str) -> AbstractResult:
+def abstract(spec: str | Path, store_url: str, *, lock_timeout: float | None = None) -> AbstractResult:
     """``roll abstract --spec FILE``: update an abstraction chain incrementally.
 
     Args:
@@ -199,6 +199,6 @@ def abstract(spec: str | Path, store_url: str) -> AbstractResult:
     # or created: a bad spec leaves no new store file behind.
     chain = load_chain(spec)
     compile_chain(chain, UNCHECKED_RAW)
-    with open_for_writing(store_url) as store:
+    with open_for_writing(store_url, lock_timeout=lock_timeout) as store:
         a = compile_chain(chain, raw_spec_hash(store, chain[0]))
         return update(store, a)

@@ -15,7 +15,8 @@ from roll_cli.core.errors import StoreError
 
 
 def agenda(store_url: str, *, min_count: int = 5, alpha: float = 0.05, correction: str = "bh",
-           out: str | Path | None = None, plan: str | None = None) -> Any:
+           out: str | Path | None = None, plan: str | None = None, force: bool = False,
+           lock_timeout: float | None = None) -> Any:
     """Build the learning agenda of the store's runs.
 
     Args:
@@ -25,6 +26,7 @@ def agenda(store_url: str, *, min_count: int = 5, alpha: float = 0.05, correctio
         correction: ``bh`` or ``holm``.
         out: Directory to write one spec file per finding (``NN-name.yaml``).
         plan: Only runs of this plan (name).
+        force: Replace existing spec files in ``out``.
 
     Returns:
         The :class:`~roll_cli.behaviour.agenda.Agenda`; ``written`` lists the files.
@@ -40,7 +42,7 @@ def agenda(store_url: str, *, min_count: int = 5, alpha: float = 0.05, correctio
         from roll_cli.core.errors import SpecError
 
         raise SpecError("--min-count must be at least 1")
-    with open_store(store_url, create=False) as store:
+    with open_store(store_url, readonly=True, lock_timeout=lock_timeout) as store:
         runs = [r for r in store.runs() if r.complete and (plan is None or r.plan == plan)]
         if not runs:
             what = f" of plan {plan!r}" if plan else ""
@@ -52,11 +54,17 @@ def agenda(store_url: str, *, min_count: int = 5, alpha: float = 0.05, correctio
         load_experience_text(f.spec_text, file=f"<agenda finding {f.rank}>")
     written: list[str] = []
     if out is not None:
+        from roll_cli.core.outputs import OutputError, check_outputs, write_text
+        from roll_cli.stages.session import output_policy
+
         d = Path(out)
-        d.mkdir(parents=True, exist_ok=True)
-        for f in result.findings:
-            p = d / f"{f.rank:02d}-{f.spec_name}.yaml"
-            p.write_text(f.spec_text, encoding="utf-8")
+        if d.exists() and not d.is_dir():
+            raise OutputError(f"--out {d} is not a directory (agenda writes one spec file per finding into it)")
+        policy = output_policy(force, store_url)
+        files = check_outputs([d / f"{f.rank:02d}-{f.spec_name}.yaml" for f in result.findings], policy,
+                              what="spec file")
+        for f, p in zip(result.findings, files, strict=True):
+            write_text(p, f.spec_text, policy, what="spec file", checked=True)
             written.append(str(p))
     result.written = written
     return result

@@ -28,6 +28,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from roll_cli.core.outputs import OutputPolicy, atomic_path
 from roll_cli.evaluation.figure7 import (
     ARTIFICIAL,
     NATURAL,
@@ -103,11 +104,9 @@ def run_seed(seed: int, *, iterations: int, switch_at: int, out: Path, artificia
     from roll_cli.stages.learn import learn
     from roll_cli.stages.run import collect
 
-    store_dir = out / "stores"
-    store_dir.mkdir(parents=True, exist_ok=True)
-    db = store_dir / f"seed-{seed}.db"
-    for suffix in ("", "-wal", "-shm"):
-        Path(f"{db}{suffix}").unlink(missing_ok=True)
+    db = seed_store(out, seed)
+    db.parent.mkdir(parents=True, exist_ok=True)
+    _replace_seed_store(db)
     store = str(db)
     rows: list[Row] = []
     base = 10_000 * seed
@@ -141,12 +140,47 @@ def run_seed(seed: int, *, iterations: int, switch_at: int, out: Path, artificia
     return rows
 
 
+def seed_store(out: Path, seed: int) -> Path:
+    """The store file of one seed's protocol run under ``out``."""
+    return out / "stores" / f"seed-{seed}.db"
+
+
+def _replace_seed_store(db: Path) -> None:
+    """Remove the store an earlier ``figure7`` left at ``db`` (the caller was given
+    ``--force``, or it does not exist); anything that is not a roll store is refused."""
+    from roll_cli.core.errors import StoreError
+    from roll_cli.store.engine import FileState, inspect_sqlite_file, remove_if_unused
+
+    if inspect_sqlite_file(db) is FileState.MISSING and not any(
+            Path(f"{db}{s}").exists() for s in ("-wal", "-shm", "-journal")):
+        return
+    if not remove_if_unused(db):
+        raise StoreError("another process has this store open; not replacing it", file=str(db))
+
+
+def check_figure7_outputs(seeds: Sequence[int], out: Path, *, force: bool) -> None:
+    """Refuse (exit 2, before any work) when ``out`` already holds results and ``force``
+    is not given, or holds something in their place that is not a roll store or a
+    regular file (:mod:`roll_cli.core.outputs`)."""
+    from roll_cli.core.outputs import OutputError, OutputPolicy, check_outputs
+    from roll_cli.store.engine import inspect_sqlite_file
+
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out} is not a directory")
+    policy = OutputPolicy(force)
+    check_outputs([out / "figure7.csv", out / "figure7.png", out / "report.md"], policy, what="result file")
+    for s in seeds:
+        db = seed_store(out, s)
+        check_outputs([db], policy, what="seed store")
+        inspect_sqlite_file(db)  # refuses a file that is not a roll store, even with --force
+
+
 def _worker(seed: int, kwargs: dict[str, Any], queue: Any) -> list[Row]:
     return run_seed(seed, on_iteration=lambda s, i: queue.put((s, i)), **kwargs)
 
 
 def figure7(seeds: Sequence[int], *, iterations: int = 30, switch_at: int = 15, out: Path = Path("data/results/figure7"),
-            jobs: int = 2, artificial: int = 30,
+            jobs: int = 2, artificial: int = 30, force: bool = False,
             on_iteration: Callable[[int, int], None] | None = None) -> Figure7Result:
     """Run the protocol for every seed and write ``figure7.csv``, ``figure7.png`` and
     ``report.md`` to ``out``.
@@ -159,6 +193,7 @@ def figure7(seeds: Sequence[int], *, iterations: int = 30, switch_at: int = 15, 
     tick = on_iteration or (lambda s, i: None)
     seeds = list(dict.fromkeys(seeds))
     out = Path(out)
+    check_figure7_outputs(seeds, out, force=force)
     t0 = time.perf_counter()
     kwargs = {"iterations": iterations, "switch_at": switch_at, "out": out, "artificial": artificial}
     rows: list[Row] = []
@@ -186,9 +221,13 @@ def figure7(seeds: Sequence[int], *, iterations: int = 30, switch_at: int = 15, 
             rows.extend(run_seed(s, parallel_artificial=jobs > 1, on_iteration=tick, **kwargs))
     claims = check_claims(rows, switch_at=switch_at, iterations=iterations)
     wall = time.perf_counter() - t0
-    write_csv(rows, out / "figure7.csv")
-    plot(rows, out / "figure7.png", switch_at=switch_at if iterations > switch_at else None)
+    policy = OutputPolicy(force)
+    with atomic_path(out / "figure7.csv", policy, what="result file") as tmp:
+        write_csv(rows, tmp)
+    with atomic_path(out / "figure7.png", policy, what="result file") as tmp:
+        plot(rows, tmp, switch_at=switch_at if iterations > switch_at else None)
     header = (f"`roll experiment figure7 --seeds {','.join(map(str, seeds))} --iterations {iterations} "
               f"--switch-at {switch_at} --jobs {jobs}`: {wall:.0f} s wall on this machine.")
-    report(rows, claims, out / "report.md", header=header)
+    with atomic_path(out / "report.md", policy, what="result file") as tmp:
+        report(rows, claims, tmp, header=header)
     return Figure7Result(rows=rows, claims=claims, out=out, wall_s=wall, seeds=seeds)

@@ -40,13 +40,18 @@ class ModelResult:
                 "mermaid": self.mermaid, "notes": self.notes}
 
 
+class _DotFailed(Exception):
+    """Graphviz could not draw the model (its message)."""
+
+
 def _known_automata(store: Any) -> list[str]:
     return sorted(store.stats().by_automaton)
 
 
 def learn_model(automaton: str | None, store_url: str, *, plan: str | None = None,
                 model_spec: str | Path | None = None, out: str | Path | None = None,
-                spec_hash: str | None = None, keep_samples: bool = True) -> ModelResult:
+                spec_hash: str | None = None, keep_samples: bool = True, force: bool = False,
+                lock_timeout: float | None = None) -> ModelResult:
     """Learn the PHHA of ``automaton`` from the store (and write it to ``out``).
 
     Args:
@@ -58,11 +63,21 @@ def learn_model(automaton: str | None, store_url: str, *, plan: str | None = Non
             a PNG when Graphviz's ``dot`` is installed.
         spec_hash: The spec version (default: the newest activation's).
         keep_samples: Keep empirical samples (needed for empirical simulation).
+        force: Replace existing output files (never the store or the model spec).
 
     Raises:
         SpecError, StoreError, LearningError: bad spec, unusable store, unknown automaton,
             no experiences.
     """
+    from roll_cli.core.outputs import atomic_open, atomic_path, check_outputs
+    from roll_cli.stages.session import output_policy
+
+    policy = output_policy(force, store_url, inputs=(model_spec,))
+    dot = shutil.which("dot")
+    if out is not None:  # every file this writes is checked before anything is learned or written
+        out_path = Path(out)
+        check_outputs([out_path, out_path.with_suffix(".mmd")] + ([out_path.with_suffix(".png")] if dot else []),
+                      policy, what="model file")
     from roll_cli.behaviour import learn_phha, learned_specs_of, load_behaviour_spec, to_dot, to_mermaid
     from roll_cli.store import open_store
 
@@ -77,7 +92,7 @@ def learn_model(automaton: str | None, store_url: str, *, plan: str | None = Non
             if c.node != automaton and not c.node.startswith(automaton + "/"):
                 raise SpecError(f"condition node {c.node!r} is not {automaton!r} or one of its modes",
                                 file=spec.file, line=c.line)
-    with open_store(store_url, create=False) as store:
+    with open_store(store_url, readonly=True, lock_timeout=lock_timeout) as store:
         if learned:  # the conditions call the newest models of these problems, from this store
             from roll_cli.stages.learn import learned_functions_on_store
 
@@ -104,24 +119,31 @@ def learn_model(automaton: str | None, store_url: str, *, plan: str | None = Non
     result = ModelResult(model=model, mermaid=to_mermaid(model))
     if out is not None:
         path = Path(out)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        from roll_cli.core.values import to_plain
+        from roll_cli.core.values import strict_json
 
-        path.write_text(json.dumps(to_plain(model), indent=1) + "\n", encoding="utf-8")
-        path.with_suffix(".mmd").write_text(result.mermaid, encoding="utf-8")
+        with atomic_open(path, policy, what="model file") as fh:
+            fh.write(strict_json(model, indent=1) + "\n")
+        with atomic_open(path.with_suffix(".mmd"), policy, what="model file") as fh:
+            fh.write(result.mermaid)
         result.out = path
-        dot = shutil.which("dot")
         if dot is None:
             result.notes.append("Graphviz `dot` is not installed: no PNG (the Mermaid diagram is written)")
         else:
             png = path.with_suffix(".png")
-            proc = subprocess.run([dot, "-Tpng", "-o", str(png)], input=to_dot(model), text=True,
-                                  capture_output=True, timeout=60, check=False)
-            if proc.returncode == 0:
+            try:
+                with atomic_path(png, policy, what="model file") as tmp:
+                    proc = subprocess.run([dot, "-Tpng", "-o", str(tmp)], input=to_dot(model), text=True,
+                                          capture_output=True, timeout=60, check=False)
+                    if proc.returncode != 0:
+                        raise _DotFailed(proc.stderr.strip()[:200])
                 result.png = png
-            else:
-                result.notes.append(f"dot failed: {proc.stderr.strip()[:200]}")
+            except _DotFailed as exc:  # no PNG (and no temporary file) is left
+                result.notes.append(f"dot failed: {exc}")
     return result
+
+
+#: The largest model JSON file ``roll model simulate`` reads (bytes).
+MAX_MODEL_FILE_BYTES = 64 * 1024 * 1024
 
 
 def load_model(file: str | Path) -> dict[str, Any]:
@@ -131,12 +153,10 @@ def load_model(file: str | Path) -> dict[str, Any]:
         SpecError: missing file, not JSON, not a behaviour model.
     """
     from roll_cli.behaviour import check_model
+    from roll_cli.spec.files import read_text
 
-    p = Path(file)
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SpecError("no such model file", file=str(file)) from None
+    try:  # a regular file (never a FIFO or device), checked before it is opened
+        doc = json.loads(read_text(file, limit=MAX_MODEL_FILE_BYTES, what="model file"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise SpecError(f"not a JSON model file: {exc}", file=str(file)) from None
     return check_model(doc, str(file))
@@ -188,7 +208,7 @@ def compare(file: str | Path, plan_file: str | Path, runs: int, store_url: str, 
             sim_runs: int = 10_000, sampler: str = "empirical", chain: str = "markov",
             world_file: str | None = None,
             spec_file: str | Path | None = None, plan_name: str | None = None,
-            args: dict[str, Any] | None = None) -> dict[str, Any]:
+            args: dict[str, Any] | None = None, lock_timeout: float | None = None) -> dict[str, Any]:
     """``roll model simulate --compare``: run the real plan ``runs`` times with the spec
     that recorded the automaton and compare the model's prediction with what happened.
 
@@ -212,7 +232,7 @@ def compare(file: str | Path, plan_file: str | Path, runs: int, store_url: str, 
         spec_file = found
     pred = simulate(model, sim_runs, seed=seed, sampler=sampler, chain=chain)  # bad sampler or model: before any run
     res = collect([spec_file], plan_file, store_url, plan_name=plan_name, runs=runs, seed=seed,
-                  world_file=world_file, args=args)
+                  world_file=world_file, args=args, lock_timeout=lock_timeout)
     observed = [a for r in res.runs for a in activations_from_experiences(r.experiences, automaton, r.run_id)]
     if not observed:
         raise LearningError(f"the {runs} run(s) of {plan_file} recorded no {automaton!r} activation "

@@ -4,7 +4,7 @@ record runs, task trees and experiences in the store."""
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
@@ -93,7 +93,7 @@ def execute(session: Session, store: Any, plan_name: str | None, args: dict[str,
             listeners: Sequence[PlanListener] = (), automata: Any = None,
             specs: Sequence[tuple[str, str, str, str]] = (),
             on_run: Callable[[RunResult], None] | None = None, store_experiences: bool = True,
-            recorders: Sequence[Any] = ()) -> list[RunResult]:
+            recorders: Sequence[Any] = (), on_start: Callable[[], None] | None = None) -> list[RunResult]:
     """Run a plan once per seed, recording each run (and its experiences) in the store.
 
     ``automata`` is the listener whose experiences the run's result reports;
@@ -121,6 +121,8 @@ def execute(session: Session, store: Any, plan_name: str | None, args: dict[str,
     interp = Interpreter(session.library, session.world, listeners=all_listeners, functions=session.functions)
     interp.check_call(plan, args)  # unknown plan or arguments: SpecError, before any write
     spec_ids = {h: store.register_spec(kind, name, h, text) for kind, name, h, text in specs}
+    if on_start is not None:  # everything is checked: the first run starts now
+        on_start()
     results: list[RunResult] = []
     for seed in seeds:
         for r in (automata, *recorders):
@@ -185,12 +187,32 @@ def load_specs(spec_files: Sequence[str | Path], session: Session,
     nothing in these runs) and its target is appended to ``unknown_targets``, so the
     stage can warn: specs describe experience independently of the plan that runs now.
     """
+    return check_experience_specs(spec_files, world=session.world, functions=session.functions,
+                                  library=session.library, unknown_targets=unknown_targets)
+
+
+def check_experience_specs(spec_files: Sequence[str | Path], *, world: Any, functions: Mapping[str, Any],
+                           library: Any = None, unknown_targets: list[str] | None = None) -> list[Any]:
+    """The one static check of experience specs: `roll collect` and `roll evaluate` run it
+    before their first run, and `roll spec validate` runs it too (against ``--plan`` and
+    ``--world`` when given), so that validate accepts exactly what collect accepts.
+
+    Args:
+        spec_files: The experience specs.
+        world: The world (its primitives and fluent names).
+        functions: The functions expressions may call (the world's and learned ones).
+        library: The plan library; ``None``: locals of plan-anchored automata are not
+            checked (primitive-anchored ones are: their locals are the parameters).
+        unknown_targets: Receives plan-execution targets that name no plan or primitive.
+
+    Raises:
+        SpecError: the first problem, with the file and line.
+    """
     from roll_cli.automata import load_experience_spec
 
     return [
-        load_experience_spec(f, plans=session.library, primitives=session.world.primitives(),
-                             fluent_names=session.world.fluent_names(), functions=session.functions,
-                             strict_targets=False, unknown_targets=unknown_targets)
+        load_experience_spec(f, plans=library, primitives=world.primitives(), fluent_names=world.fluent_names(),
+                             functions=functions, strict_targets=False, unknown_targets=unknown_targets)
         for f in spec_files
     ]
 
@@ -198,7 +220,8 @@ def load_specs(spec_files: Sequence[str | Path], session: Session,
 def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: str, *, plan_name: str | None = None,
             runs: int = 1, seed: int = 0, world_file: str | None = None, args: dict[str, Any] | None = None,
             listeners: Sequence[PlanListener] = (), on_run: Callable[[RunResult], None] | None = None,
-            learned_specs: Sequence[str | Path] = ()) -> CollectResult:
+            learned_specs: Sequence[str | Path] = (), lock_timeout: float | None = None,
+            on_start: Callable[[], None] | None = None) -> CollectResult:
     """``roll collect``: run a plan ``runs`` times with all automata of the specs attached.
 
     Everything that can be wrong with the input (specs, plan, world, store) is checked
@@ -206,7 +229,7 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
     """
     from roll_cli.automata import AutomataListener
 
-    with open_for_writing(store_url) as store:
+    with open_for_writing(store_url, lock_timeout=lock_timeout) as store:
         learned = learned_functions_for(store, learned_specs)
         session = open_session(plan_file, world_file=world_file, learned=learned)
         try:
@@ -216,7 +239,8 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
                 session.library.get(plan_name)
             automata = AutomataListener(specs, functions=session.functions, fluents=session.world) if specs else None
             results = execute(session, store, plan_name, dict(args or {}), [seed + i for i in range(runs)],
-                              listeners=listeners, automata=automata, specs=spec_rows(specs), on_run=on_run)
+                              listeners=listeners, automata=automata, specs=spec_rows(specs), on_run=on_run,
+                              on_start=on_start)
             return CollectResult(runs=results, spec_hashes={s.name: s.content_hash for s in specs},
                                  unknown_targets=sorted(set(unknown)),
                                  automata=tuple(n.path for n in automata.nodes) if automata is not None else ())
@@ -227,14 +251,14 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
 def run(plan_file: str | Path, store_url: str, *, plan_name: str | None = None, seed: int = 0,
         world_file: str | None = None, args: dict[str, Any] | None = None, gui: bool = False,
         listeners: Sequence[PlanListener] = (), learned_specs: Sequence[str | Path] = (),
-        record_all: bool = False, trace: bool = True) -> RunResult:
+        record_all: bool = False, trace: bool = True, lock_timeout: float | None = None) -> RunResult:
     """``roll run``: run a plan once and record the run and its task tree.
 
     With ``trace`` the built-in ``robot-path`` automaton records the driven path (for
     ``roll world show --run``). With ``record_all`` every fluent is also logged at every
     tick (see :mod:`roll_cli.stages.record_all`).
     """
-    with open_for_writing(store_url) as store:
+    with open_for_writing(store_url, lock_timeout=lock_timeout) as store:
         learned = learned_functions_for(store, learned_specs)
         session = open_session(plan_file, world_file=world_file, gui=gui, learned=learned)
         try:
@@ -267,7 +291,7 @@ def _sqlite_file(store_url: str) -> Path | None:
 
 
 @contextmanager
-def open_for_writing(store_url: str) -> Iterator[Any]:
+def open_for_writing(store_url: str, *, lock_timeout: float | None = None) -> Iterator[Any]:
     """Open (creating if needed) the store a stage writes to.
 
     If the command fails (a user error, or a crash such as a world that cannot load)
@@ -281,7 +305,7 @@ def open_for_writing(store_url: str) -> Iterator[Any]:
 
     path = _sqlite_file(store_url)
     existed = path is None or path.exists()
-    store = open_store(store_url, create=True)
+    store = open_store(store_url, create=True, lock_timeout=lock_timeout)
     try:
         yield store
     except Exception:

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from roll_cli.core.errors import SpecError
+from roll_cli.core.outputs import OutputPolicy, sqlite_files
 from roll_cli.expr.compiler import Function
 
 
@@ -63,9 +64,9 @@ def open_session(plan_file: str | Path, *, world_file: str | None = None, gui: b
         learned: Learned functions (by name) the plans may call.
     """
     from roll_cli.plan import load_library
+    from roll_cli.spec.files import regular_file
 
-    if not Path(plan_file).exists():
-        raise SpecError("no such plan file", file=str(plan_file))
+    regular_file(plan_file, what="plan file")  # before the world is built: never open a FIFO or a directory
     world = open_world(world_file, gui=gui)
     try:
         functions: dict[str, Function] = dict(world.functions())
@@ -93,3 +94,15 @@ def parse_args_yaml(text: str | None) -> dict[str, Any]:
         raise SpecError("--args must be a YAML mapping, e.g. '{n: 30}'", file="--args")
     return dict(doc)
 
+
+
+def output_policy(force: bool, store_url: str | None = None,
+                  inputs: tuple[str | Path | None, ...] = ()) -> OutputPolicy:
+    """The policy of a command that writes files (:mod:`roll_cli.core.outputs`): the
+    store's SQLite file (and its side files) and the command's inputs are never written."""
+    protected: tuple[Path, ...] = ()
+    if store_url is not None:
+        from roll_cli.store.engine import parse_target
+
+        protected = sqlite_files(parse_target(store_url).path)
+    return OutputPolicy(force, protected).protecting(*inputs)

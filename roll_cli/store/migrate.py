@@ -67,6 +67,27 @@ def is_known(revision: str) -> bool:
     return revision in known_revisions()
 
 
+def check_revision(rev: str, shown: str, *, upgrade: bool) -> bool:
+    """Accept or refuse a store at schema revision ``rev`` (``shown`` names it).
+
+    Returns:
+        Whether the store needs migrations (an older store, with ``upgrade``).
+
+    Raises:
+        StoreError: ``rev`` is unknown to this code (newer), or older without ``upgrade``.
+    """
+    head = head_revision()
+    if rev == head:
+        return False
+    if not is_known(rev):
+        raise StoreError(f"store {shown} is at schema revision {rev}, newer than this roll "
+                         f"(which knows up to {head}); upgrade roll")
+    if not upgrade:
+        raise StoreError(f"store {shown} is at schema revision {rev}, this roll needs {head}: "
+                         f"run `roll store upgrade --store {shown}`")
+    return True
+
+
 def lock_for_migration(conn: sa.Connection) -> None:
     """Serialize schema changes between processes (the caller holds a write transaction)."""
     if conn.dialect.name == "postgresql":

@@ -35,8 +35,13 @@ from roll_cli.store.engine import (
     Target,
     check_sqlite_integrity,
     inspect_sqlite_file,
+    inspect_sqlite_store,
+    is_lock_error,
+    lock_timeout_s,
+    locked_message,
     make_engine,
     parse_target,
+    writable_here,
 )
 from roll_cli.store.rows import AbstractRow, EvaluationRow, ModelRow, RunRow, StoredExperience, StoreStats
 from roll_cli.store.schema import (
@@ -55,6 +60,9 @@ from roll_cli.store.types import UTCDateTime
 
 #: Ids per ``IN (...)`` list (well under SQLite's and PostgreSQL's parameter limits).
 CHUNK = 500
+#: Activations per read of :meth:`ExperienceStore.iter_flat`, and driver rows per fetch.
+FLAT_BATCH = 500
+_FETCH = 5000
 #: Metadata columns of :meth:`ExperienceStore.flatten`, before the ``datum@event`` columns.
 FLAT_META = ("id", "run_id", "parent_id", "occurrence", "task_id", "t_begin", "t_end", "duration",
              "outcome", "failure_class", "collected_at", "spec_hash")
@@ -103,12 +111,16 @@ class ExperienceStore:
     use it as a context manager or call :meth:`close`.
     """
 
-    def __init__(self, engine: sa.Engine, target: Target, opened_at: str | None = None) -> None:
+    def __init__(self, engine: sa.Engine, target: Target, opened_at: str | None = None, *,
+                 readonly: bool = False, lock_timeout: float | None = None) -> None:
         self.engine = engine
         self._target = target
         self._host = socket.gethostname()
         #: The schema revision the store had when it was opened (``None``: it was new).
         self.opened_at_revision = opened_at
+        #: Opened for reading only (no write transaction is possible; see :func:`open_store`).
+        self.readonly = readonly
+        self._lock_timeout = lock_timeout
 
     # -- plumbing ---------------------------------------------------------------------
 
@@ -142,6 +154,8 @@ class ExperienceStore:
         Args:
             raise_integrity: Let ``IntegrityError`` through (for callers that retry).
         """
+        if self.readonly:
+            raise StoreError(f"store {self.url} was opened for reading only; nothing was written")
         try:
             with self.engine.connect() as conn:
                 conn.execution_options(**{WRITE_OPTION: True})
@@ -153,6 +167,8 @@ class ExperienceStore:
             raise StoreError(f"store {self.url}: the write breaks a constraint ({_first_line(exc)}); "
                              "nothing was written") from None
         except _driver_errors() as exc:
+            if is_lock_error(exc):
+                raise StoreError(f"store {self.url}: {locked_message(self._lock_timeout)}") from None
             raise StoreError(f"store {self.url}: {_first_line(exc)}") from None
 
     @contextmanager
@@ -167,6 +183,8 @@ class ExperienceStore:
             with self.engine.connect() as conn, conn.begin():
                 yield conn
         except _driver_errors() as exc:
+            if is_lock_error(exc):
+                raise StoreError(f"store {self.url}: {locked_message(self._lock_timeout)}") from None
             raise StoreError(f"store {self.url}: {_first_line(exc)}") from None
 
     def revision(self) -> str:
@@ -335,10 +353,19 @@ class ExperienceStore:
             out.update({int(a): int(b) for a, b in conn.execute(q)})
         return out
 
-    def tasks(self, run_id: int) -> list[TaskRecord]:
-        """The task tree of a run, by task id."""
+    def task_count(self, run_id: int) -> int:
+        """The number of tasks a run stored."""
         with self._read() as conn:
-            rows = conn.execute(sa.select(tasks).where(tasks.c.run_id == int(run_id)).order_by(tasks.c.task_id)).all()
+            return int(conn.execute(sa.select(sa.func.count()).select_from(tasks)
+                                    .where(tasks.c.run_id == int(run_id))).scalar_one())
+
+    def tasks(self, run_id: int, limit: int | None = None) -> list[TaskRecord]:
+        """The task tree of a run, by task id (the first ``limit`` tasks, when given)."""
+        with self._read() as conn:
+            q = sa.select(tasks).where(tasks.c.run_id == int(run_id)).order_by(tasks.c.task_id)
+            if limit is not None:
+                q = q.limit(int(limit))
+            rows = conn.execute(q).all()
         return [TaskRecord(id=int(r.task_id), parent_id=r.parent_id, path=r.path, kind=TaskKind(r.kind), name=r.name,
                            label=r.label, args=r.args or {}, status=TaskStatus(r.status),
                            failure_class=r.failure_class, failure_message=r.failure_message,
@@ -421,19 +448,47 @@ class ExperienceStore:
             roots = conn.execute(q).all()
             return self._build(conn, roots, with_children)
 
-    def experience(self, exp_id: int) -> StoredExperience:
-        """One activation with its descendants; :class:`StoreError` if there is none."""
+    def experience(self, exp_id: int, limit: int | None = None) -> StoredExperience:
+        """One activation with its descendants; :class:`StoreError` if there is none.
+
+        Args:
+            limit: At most this many data values and children per activation (the
+                first ones); the numbers left out are in ``data_omitted`` and
+                ``children_omitted``. ``None`` reads everything.
+        """
         with self._read() as conn:
             roots = conn.execute(sa.select(experiences, specs.c.content_hash)
                                  .select_from(experiences.join(specs, experiences.c.spec_id == specs.c.id))
                                  .where(experiences.c.id == int(exp_id))).all()
             if not roots:
                 raise StoreError(f"store {self.url}: no experience {exp_id}")
-            return self._build(conn, roots, True)[0]
+            return self._build(conn, roots, True, limit=limit)[0]
 
-    def _build(self, conn: sa.Connection, roots: list[sa.Row[Any]], with_children: bool) -> list[StoredExperience]:
+    def iter_data(self, exp_id: int) -> Iterator[Datum]:
+        """The data values of one activation, in order, streamed (flat memory)."""
+        with self._read() as conn:
+            q = (sa.select(data_values.c.name, data_values.c.event, data_values.c.seq, data_values.c.t,
+                           data_values.c.kind, data_values.c.num, data_values.c.text)
+                 .where(data_values.c.experience_id == int(exp_id)).order_by(data_values.c.id))
+            res = conn.execution_options(stream_results=True, max_row_buffer=5000).execute(q)
+            try:
+                for name, event, seq, t, kind, num, text in res:
+                    yield Datum(name=name, event=DataEvent(event), t=t, seq=seq,
+                                value=num if kind == _NUM else _decode(kind, num, text))
+            finally:
+                res.close()
+
+    def child_ids(self, exp_id: int) -> list[int]:
+        """The ids of an activation's direct children, in order."""
+        with self._read() as conn:
+            return [int(i) for i in conn.execute(sa.select(experiences.c.id).where(
+                experiences.c.parent_id == int(exp_id)).order_by(experiences.c.id)).scalars()]
+
+    def _build(self, conn: sa.Connection, roots: list[sa.Row[Any]], with_children: bool,
+               limit: int | None = None) -> list[StoredExperience]:
         rows: dict[int, sa.Row[Any]] = {int(r.id): r for r in roots}
         kids: dict[int, list[int]] = defaultdict(list)
+        kids_omitted: dict[int, int] = defaultdict(int)
         if with_children:
             frontier = list(rows)
             while frontier:
@@ -444,17 +499,34 @@ class ExperienceStore:
                          .where(experiences.c.parent_id.in_(chunk)).order_by(experiences.c.id))
                     for r in conn.execute(q):
                         if int(r.id) not in rows:
+                            parent = int(r.parent_id)
+                            if limit is not None and len(kids[parent]) >= limit:
+                                kids_omitted[parent] += 1
+                                continue
                             rows[int(r.id)] = r
-                            kids[int(r.parent_id)].append(int(r.id))
+                            kids[parent].append(int(r.id))
                             nxt.append(int(r.id))
                 frontier = nxt
         data: dict[int, list[Datum]] = defaultdict(list)
+        data_omitted: dict[int, int] = {}
         all_ids = sorted(rows)
         for chunk in _chunks(all_ids):
-            q = (sa.select(data_values.c.experience_id, data_values.c.name, data_values.c.event, data_values.c.seq,
-                           data_values.c.t, data_values.c.kind, data_values.c.num, data_values.c.text)
-                 .where(data_values.c.experience_id.in_(chunk)).order_by(data_values.c.id))
-            for eid, name, event, seq, t, kind, num, text in conn.execute(q):
+            cols = (data_values.c.experience_id, data_values.c.name, data_values.c.event, data_values.c.seq,
+                    data_values.c.t, data_values.c.kind, data_values.c.num, data_values.c.text)
+            if limit is None:
+                q = sa.select(*cols).where(data_values.c.experience_id.in_(chunk)).order_by(data_values.c.id)
+                fetched = conn.execute(q).all()
+            else:  # the first `limit` values of each activation, through the index: nothing more is read
+                counts = sa.select(data_values.c.experience_id, sa.func.count()).where(
+                    data_values.c.experience_id.in_(chunk)).group_by(data_values.c.experience_id)
+                fetched = []
+                for eid, n in conn.execute(counts):
+                    if int(n) > limit:
+                        data_omitted[int(eid)] = int(n) - int(limit)
+                    if limit > 0:
+                        fetched.extend(conn.execute(sa.select(*cols).where(data_values.c.experience_id == eid)
+                                                    .order_by(data_values.c.id).limit(int(limit))).all())
+            for eid, name, event, seq, t, kind, num, text in fetched:
                 value = num if kind == _NUM else _decode(kind, num, text)
                 data[int(eid)].append(Datum(name=name, event=DataEvent(event), t=t, value=value, seq=seq))
         built: dict[int, StoredExperience] = {}
@@ -468,6 +540,7 @@ class ExperienceStore:
                 occurrence=r.occurrence, task_id=r.task_id, t_begin=r.t_begin, t_end=r.t_end,
                 outcome=TaskStatus(r.outcome), failure_class=r.failure_class, collected_at=r.collected_at,
                 data=tuple(data.get(i, ())), children=tuple(build(c) for c in kids.get(i, ())),
+                data_omitted=data_omitted.get(i, 0), children_omitted=kids_omitted.get(i, 0),
             )
             built[i] = se
             return se
@@ -483,75 +556,139 @@ class ExperienceStore:
 
         Interval data (``datum@interval``) are lists of the samples in ``seq`` order;
         a datum an activation lacks is ``None``. Columns after :data:`FLAT_META` come in
-        order of first appearance.
+        order of first appearance. This holds every row in memory; :meth:`iter_flat`
+        gives the same rows with flat memory.
+        """
+        cols, rows = self.iter_flat(automaton, spec_hash=spec_hash, after_id=after_id, run_id=run_id)
+        return cols, list(rows)
+
+    def iter_flat(self, automaton: str, spec_hash: str | None = None, after_id: int | None = None,
+                  run_id: int | None = None, batch: int = FLAT_BATCH) -> tuple[list[str], Iterator[tuple[Any, ...]]]:
+        """:meth:`flatten` as its columns and an iterator over its rows, read ``batch``
+        activations at a time (memory stays flat however many rows there are).
+
+        The columns are found first, by one aggregate query; the rows are then read
+        batch by batch, each in its own read transaction, so rows committed meanwhile
+        by another process may or may not appear (as in any export of a live store).
         """
         with self._read() as conn:
             spec_ids = self._spec_filter(conn, automaton, spec_hash)
             if not spec_ids:
-                return list(FLAT_META), []
+                return list(FLAT_META), iter(())
             where = self._where(spec_ids, automaton, after_id, run_id)
-            meta_q = (sa.select(experiences.c.id, experiences.c.run_id, experiences.c.parent_id,
-                                experiences.c.occurrence, experiences.c.task_id, experiences.c.t_begin,
-                                experiences.c.t_end, experiences.c.duration, experiences.c.outcome,
-                                experiences.c.failure_class, experiences.c.collected_at, specs.c.content_hash)
-                      .select_from(experiences.join(specs, experiences.c.spec_id == specs.c.id))
-                      .where(*where).order_by(experiences.c.id))
-            res = conn.execute(meta_q)
-            try:  # driver tuples; collected_at is converted below, once per distinct value
-                metas = res.cursor.fetchall() if res.cursor is not None else []
-            finally:
-                res.close()
-            data_q = (sa.select(data_values.c.experience_id, data_values.c.name, data_values.c.event,
-                                data_values.c.seq, data_values.c.kind, data_values.c.num, data_values.c.text)
-                      .select_from(data_values.join(experiences, data_values.c.experience_id == experiences.c.id))
-                      .where(*where).order_by(data_values.c.experience_id, data_values.c.id))
-            res = conn.execute(data_q)
-            try:  # plain driver tuples: these columns need no result processing
-                drows = res.cursor.fetchall() if res.cursor is not None else []
-            finally:
-                res.close()
-        colname: dict[tuple[str, str], str] = {}
-        values: dict[int, dict[str, Any]] = {}
-        intervals: set[str] = set()
-        cur_eid: int | None = None
-        cur: dict[str, Any] = {}
-        for eid, name, event, seq, kind, num, text in drows:
-            col = colname.get((name, event))
-            if col is None:
-                col = colname[(name, event)] = f"{name}@{event}"
-                if event == _INTERVAL:
-                    intervals.add(col)
-            if eid != cur_eid:
-                cur_eid = eid
-                cur = values[eid] = {}
-            v = num if kind == _NUM else _decode(kind, num, text)
-            if event == _INTERVAL:
-                slot = cur.get(col)
-                if slot is None:
-                    cur[col] = [(seq, v)]
-                else:
-                    slot.append((seq, v))
-            else:
-                cur[col] = v
-        for vals in values.values():
-            for c in intervals:
-                samples = vals.get(c)
-                if samples is not None:
-                    samples.sort(key=_first)
-                    vals[c] = [v for _, v in samples]
+            keys = self._flat_columns(conn, where)
+        names = [f"{n}@{e}" for n, e in keys]
+        return [*FLAT_META, *names], self._flat_rows(where, keys, batch)
+
+    def datum_kinds(self, automaton: str, spec_hash: str | None = None) -> dict[str, set[str]]:
+        """The stored value kinds of each ``datum@event`` column of :meth:`flatten`."""
+        with self._read() as conn:
+            spec_ids = self._spec_filter(conn, automaton, spec_hash)
+            if not spec_ids:
+                return {}
+            q = (sa.select(data_values.c.name, data_values.c.event, data_values.c.kind).distinct()
+                 .select_from(data_values.join(experiences, data_values.c.experience_id == experiences.c.id))
+                 .where(*self._where(spec_ids, automaton, None, None)))
+            out: dict[str, set[str]] = defaultdict(set)
+            for name, event, kind in conn.execute(q):
+                out[f"{name}@{event}"].add(str(kind))
+            return dict(out)
+
+    @staticmethod
+    def _flat_columns(conn: sa.Connection, where: list[sa.ColumnElement[bool]]) -> list[tuple[str, str]]:
+        """The (name, event) pairs of the selected activations' data, in order of first
+        appearance (by activation id, then value id), from two aggregate queries."""
+        joined = data_values.join(experiences, data_values.c.experience_id == experiences.c.id)
+        first = (sa.select(data_values.c.name, data_values.c.event,
+                           sa.func.min(data_values.c.experience_id).label("eid"))
+                 .select_from(joined).where(*where).group_by(data_values.c.name, data_values.c.event)
+                 .subquery())
+        q = (sa.select(first.c.name, first.c.event, first.c.eid, sa.func.min(data_values.c.id).label("vid"))
+             .select_from(first.join(data_values, sa.and_(data_values.c.experience_id == first.c.eid,
+                                                           data_values.c.name == first.c.name,
+                                                           data_values.c.event == first.c.event)))
+             .group_by(first.c.name, first.c.event, first.c.eid).order_by("eid", "vid"))
+        return [(str(n), str(e)) for n, e, _eid, _vid in conn.execute(q)]
+
+    def _flat_rows(self, where: list[sa.ColumnElement[bool]], keys: list[tuple[str, str]],
+                   batch: int) -> Iterator[tuple[Any, ...]]:
+        colname = {k: f"{k[0]}@{k[1]}" for k in keys}
         names = list(colname.values())
+        intervals = [colname[k] for k in keys if k[1] == _INTERVAL]
         utc: dict[Any, datetime] = {}
-        out: list[tuple[Any, ...]] = []
         empty: dict[str, Any] = {}
-        for m in metas:
-            vals = values.get(m[0], empty)
-            at = m[10]
-            aware = utc.get(at)
-            if aware is None and at is not None:
-                naive = datetime.fromisoformat(at) if isinstance(at, str) else at
-                aware = utc[at] = naive.replace(tzinfo=UTC)
-            out.append((*m[:10], aware, m[11], *map(vals.get, names)))
-        return [*FLAT_META, *names], out
+        last: int | None = None
+        while True:
+            with self._read() as conn:
+                cond = list(where) if last is None else [*where, experiences.c.id > last]
+                meta_q = (sa.select(experiences.c.id, experiences.c.run_id, experiences.c.parent_id,
+                                    experiences.c.occurrence, experiences.c.task_id, experiences.c.t_begin,
+                                    experiences.c.t_end, experiences.c.duration, experiences.c.outcome,
+                                    experiences.c.failure_class, experiences.c.collected_at, specs.c.content_hash)
+                          .select_from(experiences.join(specs, experiences.c.spec_id == specs.c.id))
+                          .where(*cond).order_by(experiences.c.id).limit(int(batch)))
+                res = conn.execute(meta_q)
+                try:  # driver tuples; collected_at is converted below, once per distinct value
+                    metas = res.cursor.fetchall() if res.cursor is not None else []
+                finally:
+                    res.close()
+                if not metas:
+                    return
+                last = int(metas[-1][0])
+                values: dict[int, dict[str, Any]] = {}
+                data_q = (sa.select(data_values.c.experience_id, data_values.c.name, data_values.c.event,
+                                    data_values.c.seq, data_values.c.kind, data_values.c.num, data_values.c.text)
+                          .where(data_values.c.experience_id.in_([int(m[0]) for m in metas]))
+                          .order_by(data_values.c.experience_id, data_values.c.id))
+                res = conn.execution_options(stream_results=True).execute(data_q)
+                unsorted: set[tuple[int, str]] = set()  # interval lists whose seq went backwards
+                last_seq: dict[tuple[int, str], int] = {}
+                try:  # a few thousand rows at a time (a server-side cursor on PostgreSQL)
+                    cur_eid: int | None = None
+                    cur: dict[str, Any] = {}
+                    for part in res.partitions(_FETCH):
+                        for eid, name, event, seq, kind, num, text in part:
+                            col = colname.get((name, event))
+                            if col is None:  # committed after the columns were read: not in this export
+                                continue
+                            if eid != cur_eid:
+                                cur_eid = eid
+                                cur = values[eid] = {}
+                            v = num if kind == _NUM else _decode(kind, num, text)
+                            if event == _INTERVAL:  # samples come in value-id order, almost always by seq
+                                slot = cur.get(col)
+                                if slot is None:
+                                    cur[col] = slot = ([], [])
+                                key = (eid, col)
+                                if seq < last_seq.get(key, -1):
+                                    unsorted.add(key)
+                                last_seq[key] = seq
+                                slot[0].append(seq)
+                                slot[1].append(v)
+                            else:
+                                cur[col] = v
+                finally:
+                    res.close()
+            for eid, vals in values.items():
+                for c in intervals:
+                    samples = vals.get(c)
+                    if samples is not None:
+                        seqs, vs = samples
+                        if (eid, c) in unsorted:
+                            vs = [v for _, v in sorted(zip(seqs, vs, strict=True), key=_first)]
+                        vals[c] = vs
+            for m in metas:
+                vals = values.pop(m[0], empty)
+                at = m[10]
+                aware = utc.get(at)
+                if aware is None and at is not None:
+                    naive = datetime.fromisoformat(at) if isinstance(at, str) else at
+                    aware = utc[at] = naive.replace(tzinfo=UTC)
+                    if len(utc) > FLAT_BATCH:
+                        utc.clear()
+                yield (*m[:10], aware, m[11], *map(vals.get, names))
+            if len(metas) < batch:
+                return
 
     def dataframe(self, automaton: str, spec_hash: str | None = None, after_id: int | None = None,
                   run_id: int | None = None) -> Any:
@@ -846,7 +983,7 @@ def _decode(kind: str, num: float | None, text: str | None) -> Any:
         return text
     if kind == _POSE and text is not None:
         x, y, z, yaw = json.loads(text)
-        return Pose(x, y, z, yaw)
+        return Pose(float(x), float(y), float(z), float(yaw))  # float(): "nan" is a tagged coordinate
     return decode_value(kind, num, text)
 
 
@@ -958,8 +1095,21 @@ def _dialect_insert(conn: sa.Connection) -> Any:
 
 
 def open_store(url_or_path: str, *, create: bool = True, upgrade: bool = False,
-               verify: bool = False) -> ExperienceStore:
+               verify: bool = False, readonly: bool = False, lock_timeout: float | None = None) -> ExperienceStore:
     """Open (and with ``create``, initialize) an experience store.
+
+    Nothing is written to a store before it is accepted: a SQLite file is first inspected
+    strictly read-only (:func:`roll_cli.store.engine.inspect_sqlite_store`: header,
+    tables, schema revision), and a foreign, damaged, locked or other-revision store is
+    refused from there, left byte for byte as it was and without side files. Only then is
+    an engine made.
+
+    A *read* open (``readonly``: the commands that only look, ``roll store runs``,
+    ``show``, ``export``, ``stats``, ``roll model``, ``agenda``, ``world show``) never
+    writes: no journal-mode switch, ``query_only``, and on read-only media or in a
+    read-only directory a ``mode=ro``/``immutable=1`` connection, so it works there and
+    leaves no side file. A *write* open (the default) puts an accepted SQLite store in WAL
+    mode, which a rollback-journal copy (``VACUUM INTO``) is then switched to.
 
     Args:
         url_or_path: A SQLite file path (parent directories are created) or a SQLAlchemy
@@ -970,37 +1120,52 @@ def open_store(url_or_path: str, *, create: bool = True, upgrade: bool = False,
         verify: Before anything else, check a SQLite file's integrity with ``PRAGMA
             quick_check`` (read-only; it reads the whole file, so only the ``roll store``
             administration commands ask for it). No effect on PostgreSQL.
+        readonly: Open for reading only (implies neither ``create`` nor ``upgrade``).
+        lock_timeout: Seconds to wait for another process's lock on a SQLite store
+            (default 30); when it runs out the open or transaction fails with "locked by
+            another process".
 
     Raises:
-        StoreError: Missing (without ``create``), corrupt, foreign, unreachable, older
-            (without ``upgrade``) or newer than this code; damaged (with ``verify``).
+        StoreError: Missing (without ``create``), corrupt, foreign, unreachable, locked,
+            older (without ``upgrade``) or newer than this code; damaged (with ``verify``);
+            not writable (a write open on read-only media).
     """
+    timeout = lock_timeout_s(lock_timeout)
+    if readonly:
+        create = upgrade = False
     target = parse_target(url_or_path)
     if target.path is None:
-        return _open(target, create=create, upgrade=upgrade)
-    state = inspect_sqlite_file(target.path)
-    if state is FileState.OURS:
+        return _open(target, create=create, upgrade=upgrade, readonly=readonly, lock_timeout=timeout)
+    found = inspect_sqlite_store(target.path, lock_timeout=timeout)
+    if found.state is FileState.OURS:
+        assert found.revision is not None
+        migrate.check_revision(found.revision, target.shown, upgrade=upgrade)
         if verify:
-            check_sqlite_integrity(target.path)
-        return _open(target, create=create, upgrade=upgrade)
+            check_sqlite_integrity(target.path, lock_timeout=timeout)
+        if not readonly and not writable_here(target.path):
+            raise StoreError("the store cannot be written here (the file or its directory is read-only); "
+                             "commands that only read it (`roll store runs/show/export/stats`) work",
+                             file=str(target.path))
+        return _open(target, create=create, upgrade=upgrade, readonly=readonly, lock_timeout=timeout)
     if not create:
-        what = "no store here" if state is FileState.MISSING else "an empty file, not an initialized store"
+        what = "no store here" if found.state is FileState.MISSING else "an empty file, not an initialized store"
         raise StoreError(f"{what} (`roll store init` creates one)", file=str(target.path))
     created = False
     with _creation_lock(target.path):
         # again, under the lock: another process may have made it meanwhile
-        if inspect_sqlite_file(target.path) is not FileState.OURS:
-            _create_atomically(target)
+        if inspect_sqlite_file(target.path, lock_timeout=timeout) is not FileState.OURS:
+            _create_atomically(target, lock_timeout=timeout)
             created = True
-    store = _open(target, create=create, upgrade=upgrade)
+    store = _open(target, create=create, upgrade=upgrade, lock_timeout=timeout)
     if created:
         store.opened_at_revision = None  # it was new
     return store
 
 
-def _create_atomically(target: Target) -> None:
+def _create_atomically(target: Target, *, lock_timeout: float | None = None) -> None:
     """Initialize a new SQLite store under a temporary name in the same directory (schema,
     WAL mode), then move it into place: no process ever opens a half-made store file.
+    Messages name the user's path, never the temporary one.
 
     It also keeps a POSIX rule from biting: closing *any* descriptor of a file drops all
     of the process's record locks on it, SQLite's included. The former creation lock
@@ -1015,13 +1180,17 @@ def _create_atomically(target: Target) -> None:
     for suffix in ("", "-wal", "-shm", "-journal"):
         Path(f"{tmp}{suffix}").unlink(missing_ok=True)
     try:
-        _open(Target(target.url.set(database=str(tmp)), tmp), create=True, upgrade=False).close()
+        _open(Target(target.url.set(database=str(tmp)), tmp, shown_as=path), create=True, upgrade=False,
+              lock_timeout=lock_timeout).close()
         con = sqlite3.connect(tmp)
         try:  # fold the WAL into the file before it moves
             con.execute("PRAGMA wal_checkpoint(TRUNCATE)")
         finally:
             con.close()  # closed before the move: no descriptor of the file outlives this
         os.replace(tmp, path)  # atomic; only an empty file (or none) is replaced, under the lock
+    except (OSError, sqlite3.Error) as exc:
+        raise StoreError(f"cannot create the store: {getattr(exc, 'strerror', None) or exc}",
+                         file=str(path)) from None
     finally:
         for suffix in ("", "-wal", "-shm", "-journal"):
             Path(f"{tmp}{suffix}").unlink(missing_ok=True)
@@ -1037,6 +1206,9 @@ def _creation_lock(path: Path) -> Iterator[None]:
     except OSError as exc:
         raise StoreError(f"cannot create the store: {exc.strerror or exc}", file=str(path)) from None
     try:
+        if not writable_here(path):
+            raise StoreError(f"cannot create the store: its directory {path.parent} is not writable "
+                             "(read-only media or permissions)", file=str(path))
         try:
             import fcntl
         except ImportError:  # pragma: no cover - not POSIX
@@ -1051,14 +1223,15 @@ def _creation_lock(path: Path) -> Iterator[None]:
         os.close(fh)
 
 
-def _open(target: Target, *, create: bool, upgrade: bool) -> ExperienceStore:
-    engine = make_engine(target)
+def _open(target: Target, *, create: bool, upgrade: bool, readonly: bool = False,
+          lock_timeout: float | None = None) -> ExperienceStore:
+    engine = make_engine(target, readonly=readonly, lock_timeout=lock_timeout)
     try:
-        before = _prepare(engine, target, create=create, upgrade=upgrade)
+        before = _prepare(engine, target, create=create, upgrade=upgrade, lock_timeout=lock_timeout)
     except BaseException:
         engine.dispose()
         raise
-    return ExperienceStore(engine, target, before)
+    return ExperienceStore(engine, target, before, readonly=readonly, lock_timeout=lock_timeout)
 
 
 def _inspect(engine: sa.Engine, *, locked: bool = False) -> tuple[str | None, set[str]]:
@@ -1079,7 +1252,8 @@ def _inspect(engine: sa.Engine, *, locked: bool = False) -> tuple[str | None, se
     return rev, names
 
 
-def _prepare(engine: sa.Engine, target: Target, *, create: bool, upgrade: bool) -> str | None:
+def _prepare(engine: sa.Engine, target: Target, *, create: bool, upgrade: bool,
+             lock_timeout: float | None = None) -> str | None:
     """Check (and create or upgrade) the schema; returns the revision found."""
     try:
         rev, names = _inspect(engine)
@@ -1090,7 +1264,6 @@ def _prepare(engine: sa.Engine, target: Target, *, create: bool, upgrade: bool) 
             # concurrent creation); look again behind the migration lock, which a creator
             # holds until it commits, so the two reads agree.
             rev, names = _inspect(engine, locked=True)
-        head = migrate.head_revision()
         if rev is None:
             if names:
                 shown = ", ".join(sorted(names)[:6]) + (", ..." if len(names) > 6 else "")
@@ -1102,17 +1275,12 @@ def _prepare(engine: sa.Engine, target: Target, *, create: bool, upgrade: bool) 
             return None
         if not MARKER_TABLES <= names:
             raise StoreError(f"store {target.shown}: not a roll store (an Alembic database of another application)")
-        if rev == head:
-            return rev
-        if not migrate.is_known(rev):
-            raise StoreError(f"store {target.shown} is at schema revision {rev}, newer than this roll "
-                             f"(which knows up to {head}); upgrade roll")
-        if not upgrade:
-            raise StoreError(f"store {target.shown} is at schema revision {rev}, this roll needs {head}: "
-                             f"run `roll store upgrade --store {target.shown}`")
-        migrate.upgrade(engine)
+        if migrate.check_revision(rev, target.shown, upgrade=upgrade):
+            migrate.upgrade(engine)
         return rev
     except _driver_errors() as exc:
+        if is_lock_error(exc):
+            raise StoreError(f"cannot open store {target.shown}: {locked_message(lock_timeout)}") from None
         raise StoreError(f"cannot open store {target.shown}: {_first_line(exc)}") from None
 
 

@@ -80,6 +80,9 @@ class StoredExperience:
     collected_at: datetime
     data: tuple[Datum, ...] = ()
     children: tuple[StoredExperience, ...] = field(default_factory=tuple)
+    #: Values and children left out of a bounded read (``roll store show --limit``).
+    data_omitted: int = 0
+    children_omitted: int = 0
 
     @property
     def duration(self) -> float | None:
@@ -124,6 +127,8 @@ class StoredExperience:
             "data": [{"name": d.name, "event": str(d.event), "seq": d.seq, "t": d.t, "value": to_plain(d.value)}
                      for d in self.data],
             "children": [c.to_json() for c in self.children],
+            **({"data_omitted": self.data_omitted} if self.data_omitted else {}),
+            **({"children_omitted": self.children_omitted} if self.children_omitted else {}),
         }
 
 

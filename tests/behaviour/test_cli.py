@@ -78,6 +78,15 @@ def test_agenda_cli(grip_store: str, tmp_path: Path) -> None:
     assert (top["task"], top["context"], top["direction"]) == ("grip", "/grip-practice/stretch-grip", "worse")
     assert {"evidence", "tests", "adjusted_p", "effect", "spec", "anchor"} <= set(top)
     assert Path(js["written"][0]).read_text() == top["spec"]
+    # issue 12: a second agenda into the same directory keeps the user's (edited) specs
+    Path(js["written"][-1]).write_text("edited by hand\n")
+    res = runner.invoke(app, ["agenda", "--store", grip_store, "--min-count", "3", "--out", str(tmp_path / "specs")])
+    assert res.exit_code == 2 and "--force" in res.output and js["written"][0] in res.output, res.output
+    assert Path(js["written"][-1]).read_text() == "edited by hand\n"
+    assert Path(js["written"][0]).read_text() == top["spec"]
+    res = runner.invoke(app, ["agenda", "--store", grip_store, "--min-count", "3", "--out", str(tmp_path / "specs"),
+                              "--force"])
+    assert res.exit_code == 0 and Path(js["written"][-1]).read_text() == js["findings"][-1]["spec"]
     res = runner.invoke(app, ["agenda", "--store", grip_store, "--min-count", "3"])
     assert res.exit_code == 0 and "learning agenda" in res.stdout and "stretch-grip" in res.stdout
     empty = tmp_path / "empty.db"

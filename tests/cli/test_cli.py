@@ -181,6 +181,8 @@ def test_world_show_writes_png(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert out.read_bytes()[:4] == b"\x89PNG"
     res = roll("world", "show", "--out", str(out), "--json")
+    assert res.returncode == 2 and "give --force" in res.stderr, res.stderr  # an existing file is kept
+    res = roll("world", "show", "--out", str(out), "--json", "--force")
     assert res.returncode == 0, res.stderr
     shown = json.loads(res.stdout)
     assert shown["world_name"] == "kitchen" and shown["world"].endswith("kitchen.yaml") and shown["run"] is None
