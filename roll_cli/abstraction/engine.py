@@ -225,7 +225,9 @@ class Abstraction:
                 elif st.kind is StepKind.FEATURES:
                     ctx = _Ctx(row, inputs, values)
                     for name, c in cs.features:
-                        values[name] = c(ctx)
+                        v = values[name] = c(ctx)
+                        if type(v) is float and v - v != 0.0:  # inf, nan: the row is skipped (strict JSON)
+                            raise EvaluationError(f"feature {name!r} is {v!r}, not a finite number")
                     nxt.append((row, values))
                 elif st.kind is StepKind.COMBINE:
                     nxt.append((_combine(row, st.modes, st.into[0]), values))

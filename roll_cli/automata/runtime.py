@@ -31,7 +31,8 @@ Semantics (the contract the tests check; see ``docs/automata.md``):
   the run ends are ``cancelled`` at the run's end time (with end data recorded);
   :meth:`AutomataListener.experiences` called before the run ended reports them with
   ``t_end = None`` and no end data.
-* A datum whose expression fails at run time is recorded with value ``None`` and an
+* A datum whose expression fails at run time, or gives a number that is not finite
+  (inf, nan; also a pose's coordinate), is recorded with value ``None`` and an
   :class:`AutomatonError` is appended to :attr:`AutomataListener.errors` — the first
   error of each (spec, automaton, datum, event) only, later ones are counted in
   :attr:`AutomataListener.error_counts`, so memory stays bounded; a failing
@@ -50,6 +51,7 @@ from re import Pattern
 from typing import Any
 
 from roll_cli.core.enums import AnchorKind, DataEvent, TaskKind, TaskStatus
+from roll_cli.core.errors import EvaluationError
 from roll_cli.core.geometry import Pose
 from roll_cli.core.records import (
     EMPTY,
@@ -115,6 +117,25 @@ def snapshot(value: Any) -> Any:
     if isinstance(value, set | frozenset):
         return frozenset(snapshot(v) for v in value)
     return copy.deepcopy(value)
+
+
+def _check_number(value: Any) -> Any:
+    """``value``, unless it is a number (or a pose's coordinate) the store cannot hold as
+    one: inf, nan, or an integer too large for a float (docs/decisions.md, "non-finite
+    numbers"). Numbers inside lists and mappings are stored by the JSON convention."""
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise EvaluationError(f"the value is {value!r}, not a finite number")
+    elif isinstance(value, int) and not isinstance(value, bool):
+        if value.bit_length() > _FLOAT_BITS:
+            raise EvaluationError(f"the value is an integer of {value.bit_length()} bits, too large for a number")
+    elif isinstance(value, Pose) and not all(math.isfinite(c) for c in (value.x, value.y, value.z, value.yaw)):
+        raise EvaluationError("the value is a pose with a coordinate that is not a finite number")
+    return value
+
+
+#: Integers of more bits than this have no float value.
+_FLOAT_BITS = 1024
 
 
 class _Node:
@@ -611,7 +632,10 @@ class AutomataListener(PlanListener):
 
     def _eval(self, act: _Activation, name: str, expr: Compiled, event: DataEvent, t: float) -> Any:
         try:
-            return snapshot(expr(act))
+            v = expr(act)
+            if type(v) is float and v - v == 0.0:  # a finite number: the common case
+                return v
+            return snapshot(_check_number(v))
         except Exception as exc:  # recorded as None with an error note; never breaks the plan
             self._error(act.node, name, event, t, exc)
             return None

@@ -37,15 +37,18 @@ def encode_value(value: Any) -> tuple[ValueKind, float | None, str | None]:
     if isinstance(value, bool):
         return ValueKind.BOOL, 1.0 if value else 0.0, None
     if isinstance(value, int | float):
-        f = float(value)
-        if math.isnan(f) or math.isinf(f):  # JSON's NaN/Infinity read back as floats
-            return ValueKind.JSON, None, json.dumps(f)
+        try:
+            f = float(value)
+        except OverflowError:  # an integer beyond floats: kept exactly, as a JSON number
+            return ValueKind.JSON, None, strict_json(value)
+        if not math.isfinite(f):  # strict JSON text "inf"/"-inf"/"nan"; read back as a float
+            return ValueKind.JSON, None, strict_json(f)
         return ValueKind.NUM, f, None
     if isinstance(value, str):
         return ValueKind.STR, None, value
     if isinstance(value, Pose):
-        return ValueKind.POSE, None, json.dumps([value.x, value.y, value.z, value.yaw])
-    return ValueKind.JSON, None, json.dumps(to_plain(value))
+        return ValueKind.POSE, None, strict_json([value.x, value.y, value.z, value.yaw])
+    return ValueKind.JSON, None, strict_json(value)
 
 
 def decode_value(kind: str, num: float | None, text: str | None) -> Any:
@@ -60,9 +63,54 @@ def decode_value(kind: str, num: float | None, text: str | None) -> Any:
     if k is ValueKind.STR:
         return text
     if k is ValueKind.POSE:
-        x, y, z, yaw = json.loads(text or "[0,0,0,0]")
-        return Pose(x, y, z, yaw)
-    return json.loads(text or "null")
+        return decode_pose(text or "[0,0,0,0]")
+    v = json.loads(text or "null")
+    if v.__class__ is str and v in _TAGGED:  # a top-level text is STR: this was a non-finite number
+        return float(v)
+    return v
+
+
+def decode_pose(text: str) -> Pose:
+    """A stored pose (``[x, y, z, yaw]``; a non-finite coordinate spelled as its tag)."""
+    x, y, z, yaw = json.loads(text)
+    return Pose(float(x), float(y), float(z), float(yaw))
+
+
+#: The one convention for non-finite numbers in JSON (docs/decisions.md, "Non-finite numbers
+#: in JSON"): strict JSON has no NaN or Infinity, so every JSON roll writes (output, export,
+#: stored JSON columns) spells them as these strings; ``float()`` reads each of them back.
+NONFINITE_JSON = {math.inf: "inf", -math.inf: "-inf"}
+NAN_JSON = "nan"
+_TAGGED = frozenset({"inf", "-inf", NAN_JSON})
+
+
+def finite_or_tag(f: float) -> float | str:
+    """A float as strict JSON carries it: itself if finite, else "inf", "-inf" or "nan"."""
+    if math.isfinite(f):
+        return f
+    return NAN_JSON if math.isnan(f) else NONFINITE_JSON[f]
+
+
+def _strict_plain(value: Any) -> Any:
+    """:func:`to_plain`, then non-finite floats replaced by their tags (one walk)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else finite_or_tag(value)
+    if value is None or isinstance(value, bool | int | str):
+        return value
+    if isinstance(value, Mapping) and not isinstance(value, Pose):
+        return {str(k): _strict_plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_strict_plain(v) for v in value]
+    plain = to_plain(value)  # poses, enums, rows with to_json, other sequences; repr() of the rest
+    return plain if plain is value else _strict_plain(plain)
+
+
+def strict_json(obj: Any, *, indent: int | None = None, sort_keys: bool = False) -> str:
+    """The one way roll writes JSON: strict (no NaN/Infinity), non-finite floats as tags.
+
+    Applies :func:`to_plain` first, so poses, enums and rows with ``to_json`` are accepted.
+    """
+    return json.dumps(_strict_plain(obj), indent=indent, sort_keys=sort_keys, allow_nan=False)
 
 
 def to_plain(value: Any) -> Any:

@@ -14,7 +14,10 @@ text formatting), comparisons (chained),
 poses and mappings ``p.x`` (no names starting with ``_``), bare names (variables the
 context resolves), and calls of registered functions by name. There are no loops,
 comprehensions, lambdas or attribute calls, so evaluation time is bounded by the size of
-the expression; sizes of results and exponents are bounded too.
+the expression; sizes of results and exponents are bounded too: every operator checks the
+size of its result before computing it (``bit_length(a) * b`` for an integer power), and a
+float power that overflows is an error. Shifts are not in the language. A constant part
+that folds to inf or nan is refused at load time.
 """
 
 from __future__ import annotations
@@ -125,16 +128,29 @@ class Compiled:
                                   file=self.file, line=self.line) from None
 
 
+def _nonfinite_message(value: float) -> str:
+    return f"the constant value is {value!r}, not a finite number"
+
+
 def _default_lookup(ctx: Any, name: str) -> Any:
     return ctx[name]
 
 
 def _bounded_pow(a: Any, b: Any) -> Any:
+    """``a ** b`` with the size of the result bounded before it is computed: an integer
+    power has at most ``bit_length(a) * b`` bits; a float power that overflows, or one
+    that would be complex, is an error with a clear message."""
     if isinstance(b, int | float) and abs(b) > MAX_EXPONENT:
         raise EvaluationError(f"exponent {b} is larger than {MAX_EXPONENT}")
-    if isinstance(a, int) and isinstance(b, int) and abs(a) > 1 and b > 64:
-        raise EvaluationError("integer power too large")
-    return operator.pow(a, b)
+    if isinstance(a, int) and isinstance(b, int) and b > 1 and abs(a) > 1 and a.bit_length() * b > MAX_INT_BITS:
+        raise EvaluationError(f"integer power would have more than {MAX_INT_BITS} bits")
+    if (isinstance(a, int | float) and isinstance(b, float) and a < 0 and math.isfinite(b)
+            and not b.is_integer()):
+        raise EvaluationError("a negative number to a fractional power is not a real number")
+    try:
+        return operator.pow(a, b)
+    except OverflowError:
+        raise EvaluationError("power is too large for a number") from None
 
 
 _SIZED = (str, list, tuple, dict)
@@ -273,6 +289,8 @@ class _Compiler:
                 raise self.error(exc.message) from None
             except Exception as exc:  # constant folding surfaces errors at load time
                 raise self.error(f"{type(exc).__name__}: {exc}") from None
+            if isinstance(value, float) and not math.isfinite(value):
+                raise self.error(_nonfinite_message(value))
             return (lambda _ctx, _v=value: _v), True
         return fn, False
 
@@ -467,6 +485,8 @@ def compile_expr(source: Any, env: ExprEnv, *, file: str | None = None, line: in
             functions, too large.
     """
     if source is None or isinstance(source, bool | int | float):
+        if isinstance(source, float) and not math.isfinite(source):  # YAML's .inf and .nan
+            raise ExpressionError(_nonfinite_message(source), file=file, line=line)
         v = source
         return Compiled(str(source), lambda _ctx: v, frozenset(), (), True, file, line)
     if not isinstance(source, str):

@@ -9,7 +9,7 @@ from typing import Any
 import sqlalchemy as sa
 from sqlalchemy.types import TypeDecorator
 
-from roll_cli.core.values import to_plain
+from roll_cli.core.values import strict_json
 
 #: Primary keys: BIGINT on PostgreSQL (BIGSERIAL), INTEGER on SQLite (a rowid alias, so
 #: AUTOINCREMENT works).
@@ -41,7 +41,8 @@ class UTCDateTime(TypeDecorator[datetime]):
 
 
 class JSONText(TypeDecorator[Any]):
-    """Plain data as JSON text (the same on SQLite and PostgreSQL; NaN survives)."""
+    """Plain data as strict JSON text (the same on SQLite and PostgreSQL); a non-finite
+    number is stored as "inf", "-inf" or "nan" (:func:`~roll_cli.core.values.strict_json`)."""
 
     impl = sa.Text()
     cache_ok = True
@@ -50,7 +51,7 @@ class JSONText(TypeDecorator[Any]):
         """Serialize (poses and enums become plain data)."""
         if value is None:
             return None
-        return json.dumps(to_plain(value))
+        return strict_json(value)
 
     def process_result_value(self, value: str | None, dialect: sa.Dialect) -> Any:
         """Parse."""
