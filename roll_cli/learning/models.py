@@ -4,14 +4,24 @@ Loading refuses anything that is not a skops archive and any type outside an exp
 trusted list: the expected estimator class, scikit-learn estimators it may contain (the
 trees of a forest), the support types in :data:`TRUSTED_SUPPORT_TYPES`, and plain
 builtins and numpy containers.
+
+Before any of that, and before skops sees the bytes, the archive's size is checked from
+its zip central directory alone (:func:`check_archive`): the members' declared sizes
+against :data:`MAX_MODEL_BYTES` and :data:`MAX_SCHEMA_BYTES`, their compression ratio
+against :data:`MAX_COMPRESSION_RATIO`, and the header of every ``.npy`` array with a
+bounded read. A decompression bomb is refused without being decompressed. These limits
+are separate from the type trust list.
 """
 
 from __future__ import annotations
 
+import ast
 import importlib
 import io
 import json
+import math
 import re
+import struct
 import zipfile
 from collections.abc import Mapping
 from typing import Any
@@ -51,8 +61,128 @@ TRUSTED_PLAIN_TYPES: frozenset[str] = frozenset({
 })
 
 
+#: Largest total uncompressed size of a model archive (all members). A fitted decision
+#: tree of the shipped problems is ~140 KB, a 100-tree forest on 2000 rows ~20 MB, a
+#: 1000-stage gradient boosting ~26 MB: this leaves a margin of ten and more.
+MAX_MODEL_BYTES = 256 * 2**20
+#: Largest uncompressed ``schema.json`` (it is parsed as JSON, ~2.6 bytes of memory per
+#: byte). A 1000-stage gradient boosting writes 21 MB of schema.
+MAX_SCHEMA_BYTES = 64 * 2**20
+#: Most members of an archive (a 1000-stage gradient boosting has ~4000).
+MAX_MODEL_MEMBERS = 100_000
+#: Largest ratio of uncompressed to compressed size of a member larger than
+#: :data:`RATIO_FREE_BYTES`. roll stores members uncompressed (ratio 1); deflated skops
+#: archives reach ~64 (schema.json); deflate's own limit is ~1032.
+MAX_COMPRESSION_RATIO = 200
+#: Members up to this size are not held to :data:`MAX_COMPRESSION_RATIO`.
+RATIO_FREE_BYTES = 2**20
+#: Largest ``.npy`` header (numpy's own default limit for untrusted files).
+MAX_NPY_HEADER_BYTES = 10_000
+
+_NPY_MAGIC = b"\x93NUMPY"
+
+
 class ModelRefused(LearningError):
-    """A stored model is not a skops archive, or contains types outside the trusted list."""
+    """A stored model is not a skops archive, is too large, or contains types outside the
+    trusted list."""
+
+
+def _one_line(exc: BaseException, limit: int = 160) -> str:
+    """``Type: message`` of an exception, cut to its first line and ``limit`` characters
+    (library messages may span lines or quote the archive's content)."""
+    text = (str(exc).strip().splitlines() or [""])[0]
+    if len(text) > limit:
+        text = text[:limit] + "…"
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _mib(n: int) -> str:
+    return f"{n / 2**20:.1f} MiB"
+
+
+def check_archive(blob: bytes) -> zipfile.ZipFile:
+    """Open a model archive after checking its sizes against the caps, reading nothing
+    but its central directory and the (bounded) headers of its ``.npy`` members.
+
+    Returns:
+        The open archive (over ``blob``).
+
+    Raises:
+        ModelRefused: not a zip archive, too many members, a member or the total larger
+            than the caps, a member compressed beyond :data:`MAX_COMPRESSION_RATIO`, or a
+            ``.npy`` member whose header is too long or declares more data than it holds.
+    """
+    try:
+        z = zipfile.ZipFile(io.BytesIO(blob))
+        infos = z.infolist()
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, ValueError, OSError, EOFError, struct.error) as exc:
+        raise ModelRefused(f"the stored model is not a skops archive ({type(exc).__name__})") from None
+    if len(infos) > MAX_MODEL_MEMBERS:
+        raise ModelRefused(f"the stored model is refused: it has {len(infos)} archive members, more than the "
+                           f"limit of {MAX_MODEL_MEMBERS}")
+    total = 0
+    for info in infos:
+        size = info.file_size
+        cap = MAX_SCHEMA_BYTES if info.filename == "schema.json" else MAX_MODEL_BYTES
+        if size > cap:
+            raise ModelRefused(f"the stored model is refused: its member {info.filename[:80]!r} would unpack to "
+                               f"{_mib(size)}, more than the limit of {_mib(cap)}")
+        if size > RATIO_FREE_BYTES and size > MAX_COMPRESSION_RATIO * max(info.compress_size, 1):
+            raise ModelRefused(f"the stored model is refused: its member {info.filename[:80]!r} is compressed "
+                               f"{size // max(info.compress_size, 1)} to 1, more than the limit of "
+                               f"{MAX_COMPRESSION_RATIO} (a decompression bomb)")
+        total += size
+    if total > MAX_MODEL_BYTES:
+        raise ModelRefused(f"the stored model is refused: it would unpack to {_mib(total)}, more than the limit "
+                           f"of {_mib(MAX_MODEL_BYTES)}")
+    for info in infos:
+        if info.filename.endswith(".npy"):
+            _check_npy(z, info)
+    return z
+
+
+def _check_npy(z: zipfile.ZipFile, info: zipfile.ZipInfo) -> None:
+    """Check one ``.npy`` member's header with a bounded read: its length, and that the
+    array it declares fits in the member."""
+    name = info.filename[:80]
+
+    def refuse(why: str) -> ModelRefused:
+        return ModelRefused(f"the stored model is refused: its array {name!r} {why}")
+
+    try:
+        with z.open(info) as f:
+            head = f.read(12)
+            if len(head) < 10 or head[:6] != _NPY_MAGIC:
+                raise refuse("is not a numpy array file")
+            major = head[6]
+            if major == 1:
+                (hlen,), start = struct.unpack("<H", head[8:10]), 10
+            elif major in (2, 3):
+                if len(head) < 12:
+                    raise refuse("is not a numpy array file")
+                (hlen,), start = struct.unpack("<I", head[8:12]), 12
+            else:
+                raise refuse(f"has an unknown .npy format version {major}")
+            if hlen > MAX_NPY_HEADER_BYTES:
+                raise refuse(f"has a header of {hlen} bytes, more than the limit of {MAX_NPY_HEADER_BYTES}")
+            if start + hlen > info.file_size:
+                raise refuse("is shorter than its header")
+            raw = head[start:] + f.read(start + hlen - len(head))
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, NotImplementedError, RuntimeError) as exc:
+        raise refuse(f"cannot be read ({_one_line(exc)})") from None
+    try:
+        header = ast.literal_eval(raw.decode("utf-8" if major == 3 else "latin1"))
+        shape, descr = header["shape"], header["descr"]
+        if not isinstance(shape, tuple) or not all(isinstance(d, int) and d >= 0 for d in shape):
+            raise ValueError("bad shape")
+        import numpy as np
+
+        dtype = np.dtype(np.lib.format.descr_to_dtype(descr))
+    except Exception:  # any malformed header (literal_eval and numpy raise many kinds)
+        raise refuse("has a malformed header") from None
+    declared = math.prod(shape) * dtype.itemsize
+    if declared > info.file_size - start - hlen:
+        raise refuse(f"declares {declared} bytes of data but holds {info.file_size - start - hlen}")
 
 
 def resolve_learner(path: str, *, file: str | None = None, line: int | None = None) -> type:
@@ -132,23 +262,34 @@ def dump_loadable(estimator: Any, expected: type | str, *, learner: str | None =
         LearningError: the model contains types outside the trusted list (or cannot be
             loaded again); it says which.
     """
-    want = expected if isinstance(expected, str) else qualified_name(expected)
     blob = dump_model(estimator)
-    try:
-        load_model(blob, expected)
-    except ModelRefused as exc:
-        why = exc.message.replace("the stored model", "its model")
-        raise LearningError(f"learner {learner or want} makes models that roll would refuse to load, so nothing "
-                            f"was stored: {why}; only the types of docs/learning.md are trusted, use another "
-                            "learner", file=file, line=line) from None
+    load_dumped(blob, expected, learner=learner, file=file, line=line)
     return blob
 
 
-def _types_in(blob: bytes) -> set[str]:
+def load_dumped(blob: bytes, expected: type | str, *, learner: str | None = None, file: str | None = None,
+                line: int | None = None) -> Any:
+    """Load freshly made skops bytes with :func:`load_model`, the trusted loader of use
+    time, as the check of :func:`dump_loadable`; returns the estimator.
+
+    Raises:
+        LearningError: the model would be refused; it says why.
+    """
+    want = expected if isinstance(expected, str) else qualified_name(expected)
     try:
-        with zipfile.ZipFile(io.BytesIO(blob)) as z:
-            schema = json.loads(z.read("schema.json"))
-    except (zipfile.BadZipFile, KeyError, ValueError, OSError) as exc:
+        return load_model(blob, expected)
+    except ModelRefused as exc:
+        why = exc.message.replace("the stored model", "its model")
+        raise LearningError(f"learner {learner or want} makes models that roll would refuse to load, so nothing "
+                            f"was stored: {why}; only the types of docs/learning.md are trusted and models are "
+                            "size-limited (see docs/learning.md), use another learner or smaller params",
+                            file=file, line=line) from None
+
+
+def _types_in(z: zipfile.ZipFile) -> set[str]:
+    try:
+        schema = json.loads(z.read("schema.json"))
+    except (zipfile.BadZipFile, KeyError, ValueError, OSError, EOFError, RecursionError) as exc:
         raise ModelRefused(f"the stored model is not a skops archive ({type(exc).__name__})") from None
     found: set[str] = set()
     stack: list[Any] = [schema]
@@ -186,21 +327,25 @@ def load_model(blob: bytes, expected: type | str) -> Any:
         expected: The estimator class (or its ``module.Class`` name) the model must be.
 
     Raises:
-        ModelRefused: not a skops archive, an untrusted type, or not the expected class.
+        ModelRefused: not a skops archive, larger than the caps (see :func:`check_archive`;
+            checked before anything is decompressed), an untrusted type, or not the
+            expected class.
     """
-    import skops.io as sio
-
     want = expected if isinstance(expected, str) else qualified_name(expected)
     if not isinstance(blob, bytes | bytearray | memoryview):
         raise ModelRefused(f"the stored model is not bytes but {type(blob).__name__}")
     blob = bytes(blob)
-    bad = sorted(t for t in _types_in(blob) if not _trusted(t, want))
+    with check_archive(blob) as z:  # sizes first: nothing is decompressed before this
+        found = _types_in(z)
+    bad = sorted(t for t in found if not _trusted(t, want))
     if bad:
         raise ModelRefused(f"the stored model contains untrusted types: {', '.join(bad)}")
+    import skops.io as sio
+
     try:
         untrusted = sio.get_untrusted_types(data=blob)
     except Exception as exc:  # skops raises many kinds on broken archives
-        raise ModelRefused(f"the stored model cannot be loaded: {type(exc).__name__}: {exc}") from None
+        raise ModelRefused(f"the stored model cannot be loaded: {_one_line(exc)}") from None
     # skops also names what our schema walk cannot see as a type (methods, e.g.
     # 'sklearn.tree._classes.DecisionTreeRegressor.fit'): each must pass the same check
     bad = sorted(t for t in untrusted if not _trusted(t, want))
@@ -209,7 +354,7 @@ def load_model(blob: bytes, expected: type | str) -> Any:
     try:
         model = sio.loads(blob, trusted=untrusted)
     except Exception as exc:  # skops raises many kinds on broken archives
-        raise ModelRefused(f"the stored model cannot be loaded: {type(exc).__name__}: {exc}") from None
+        raise ModelRefused(f"the stored model cannot be loaded: {_one_line(exc)}") from None
     got = qualified_name(type(model))
     if got != want:
         raise ModelRefused(f"the stored model is a {got}, expected a {want}")

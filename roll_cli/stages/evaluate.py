@@ -107,7 +107,8 @@ def _baseline(expr: str, params: Sequence[str], functions: dict[str, Any]) -> An
 
 def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, plan_name: str | None = None,
              baselines: Sequence[str] = (), runs: int = 1, seed: int = 0, world_file: str | None = None,
-             names: dict[str, str] | None = None, evaluation_name: str | None = None) -> EvaluateResult:
+             names: dict[str, str] | None = None, evaluation_name: str | None = None,
+             lock_timeout: float | None = None) -> EvaluateResult:
     """Run ``plan`` ``runs`` times and score each model and baseline on its tasks.
 
     Args:
@@ -137,7 +138,7 @@ def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, pl
     if not models:
         raise SpecError("give at least one --model")
     labels = dict(names or {})
-    store = open_store(store_url, create=False)
+    store = open_store(store_url, create=False, lock_timeout=lock_timeout)
     try:
         problems = [problem_on_store(store, _resolve_model(m)) for m in models]
         loaded = [(p, a, *model_for(store, p)) for p, a in problems]

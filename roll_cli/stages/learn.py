@@ -22,6 +22,7 @@ from roll_cli.learning import (
     resolve_learner,
     train,
 )
+from roll_cli.spec.files import scope_of
 from roll_cli.stages.abstract import AbstractResult, raw_spec_hash, stored_rows, update, version_text
 
 
@@ -79,8 +80,9 @@ def problem_on_store(store: Any, spec: str | Path | LearningSpec) -> tuple[Learn
     """
     ls = spec if isinstance(spec, LearningSpec) else load_learning_spec(spec)
     resolve_learner(ls.learner, file=ls.file, line=ls.line("learner"))
-    afile = resolve_ref(ls.experience, ls.file, "abstract", line=ls.line("experience"))
-    chain = load_chain(afile)
+    scope = scope_of(ls.file)  # the learning spec is the file the user named; its abstractions are not
+    afile = resolve_ref(ls.experience, ls.file, "abstract", line=ls.line("experience"), scope=scope)
+    chain = load_chain(afile, scope=scope, named=False)
     if not ls.experience.endswith((".yaml", ".yml")) and chain[-1].name != ls.experience:
         raise SpecError(f"{afile} defines abstraction {chain[-1].name!r}, not {ls.experience!r}", file=ls.file,
                         line=ls.line("experience"))
@@ -104,26 +106,35 @@ def check_learning_spec(spec: str | Path) -> LearningProblem:
     return problem_on_store(_NoStore(), spec)[0]
 
 
-def learn(spec: str | Path, store_url: str) -> LearnResult:
+def learn(spec: str | Path, store_url: str, *, lock_timeout: float | None = None,
+          fit_budget: float | None = None) -> LearnResult:
     """``roll learn --spec FILE``: update the experience, train, cross-validate, store.
+
+    Training runs in a child process stopped after ``fit_budget`` seconds (``--fit-budget``;
+    default: the spec's ``learner.fit-budget``, else
+    :data:`roll_cli.learning.spec.DEFAULT_FIT_BUDGET`).
 
     Raises:
         SpecError: a bad spec. LearningError: too little data (says how much is missing),
-            a single class, non-numeric features. StoreError: a bad store.
+            a single class, non-numeric features, a learner that did not finish within
+            its fit budget (no model is stored). StoreError: a bad store.
     """
+    from roll_cli.learning.spec import DEFAULT_FIT_BUDGET
     from roll_cli.stages.run import open_for_writing
 
     # everything that can be checked without the store is checked before it is opened
     # (or created): a bad spec leaves no new store file behind
     check_learning_spec(spec)
-    with open_for_writing(store_url) as store:
+    with open_for_writing(store_url, lock_timeout=lock_timeout) as store:
         problem, a = problem_on_store(store, spec)
         upd = update(store, a)  # incremental and idempotent: valid work even if training fails
-        model = train(problem, stored_rows(store, a))
         ls = problem.spec
+        budget = fit_budget if fit_budget is not None else (ls.fit_budget or DEFAULT_FIT_BUDGET)
+        model = train(problem, stored_rows(store, a), fit_budget=budget)
         # the model must load with the trusted loader of use time, else it is never stored
-        blob = dump_loadable(model.estimator, resolve_learner(ls.learner), learner=ls.learner, file=ls.file,
-                             line=ls.line("learner"))
+        # (a model trained in a child process already was, from the bytes stored here)
+        blob = model.blob if model.blob is not None else dump_loadable(
+            model.estimator, resolve_learner(ls.learner), learner=ls.learner, file=ls.file, line=ls.line("learner"))
         store.register_spec("learning", problem.name, problem.content_hash,
                             version_text(ls.text, ls.file, (*problem.lineage, problem.content_hash)))
         meta = {"function": ls.function, "params": list(ls.params), "features": list(ls.features),
