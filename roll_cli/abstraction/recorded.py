@@ -65,14 +65,19 @@ class RecordedAutomaton:
         return out
 
 
-def load_recorded(path: str | Path) -> list[RecordedAutomaton]:
+def load_recorded(path: str | Path, *, named: bool = False) -> list[RecordedAutomaton]:
     """The automata of a collect spec file with the data each records.
+
+    Args:
+        path: The collect spec (a file referenced by an abstraction, so by default one
+            the user did not name: errors about it show none of its values).
+        named: ``True`` for a file the user named.
 
     Raises:
         SpecError: the file is not valid YAML or violates the experience schema.
     """
-    doc = load_yaml(path)
-    validate(doc, "experience", str(path))
+    doc = load_yaml(path, named=named)
+    validate(doc, "experience", str(path), named=named)
     roots = doc["automata"] if isinstance(doc, Mapping) and "automata" in doc else [doc]
     return [_recorded(a, "") for a in roots]
 

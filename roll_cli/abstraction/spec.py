@@ -10,7 +10,8 @@ from pathlib import Path
 from typing import Any
 
 from roll_cli.core.errors import SpecError
-from roll_cli.spec.loader import line_of, load_yaml
+from roll_cli.spec.files import Scope, inside, real_path, reference, regular_file, scope_of
+from roll_cli.spec.loader import line_of, read_yaml
 from roll_cli.spec.schemas import validate
 
 KEY = "abstraction"
@@ -112,7 +113,8 @@ def canonical_hash(doc: Any, *extra: str) -> str:
     return h.hexdigest()
 
 
-def resolve_ref(ref: str, from_file: str | Path, kind_dir: str, *, line: int | None = None) -> Path:
+def resolve_ref(ref: str, from_file: str | Path, kind_dir: str, *, line: int | None = None,
+                scope: Scope | None = None) -> Path:
     """Find the spec file a reference names.
 
     A reference ending in ``.yaml``/``.yml`` is a path relative to the referencing file. A
@@ -121,59 +123,69 @@ def resolve_ref(ref: str, from_file: str | Path, kind_dir: str, *, line: int | N
     referencing file's own directory when that is a ``<kind_dir>`` directory (or has no
     such sibling), and in ``specs/<kind_dir>/`` under the working directory.
 
+    The file found must resolve (symlinks followed) into the scope's roots (default: the
+    scope of ``from_file`` as a file the user named; see
+    :func:`roll_cli.spec.files.allowed_roots`) and be a regular file.
+
     Raises:
-        SpecError: no such file.
+        SpecError: no such file; outside the roots; not a regular file.
     """
+    scope = scope if scope is not None else scope_of(from_file)
     base = Path(from_file).parent
+    file = str(from_file)
     if ref.endswith((".yaml", ".yml")):
-        p = (base / ref) if not Path(ref).is_absolute() else Path(ref)
-        if not p.is_file():
-            raise SpecError(f"referenced file {ref!r} does not exist ({p})", file=str(from_file), line=line)
-        return p
+        return reference(ref, scope, relative_to=base, what="referenced file", file=file, line=line)
     tried = [base.parent / kind_dir / f"{ref}.yaml", base / kind_dir / f"{ref}.yaml"]
     if base.name == kind_dir or not (base.parent / kind_dir).is_dir():
         tried.insert(0, base / f"{ref}.yaml")
     tried.append(Path("specs") / kind_dir / f"{ref}.yaml")
+    own = real_path(from_file)
     for p in tried:
-        if p.is_file() and Path(p).resolve() != Path(from_file).resolve():
-            return p
+        if (p.exists() or p.is_symlink()) and real_path(p) != own:
+            real = inside(p, scope, what=f"{kind_dir} spec", ref=ref, file=file, line=line)
+            regular_file(real, what=f"{kind_dir} spec", file=file, line=line, shown=repr(str(p)))
+            return real
     raise SpecError(f"no {kind_dir} spec named {ref!r} (looked for {', '.join(str(t) for t in tried)})",
-                    file=str(from_file), line=line)
+                    file=file, line=line)
 
 
-def load_abstraction_spec(path: str | Path) -> AbstractionSpec:
+def load_abstraction_spec(path: str | Path, *, scope: Scope | None = None, named: bool = True) -> AbstractionSpec:
     """Load, validate and parse one abstraction spec file.
+
+    Args:
+        path: The file.
+        scope: Where its references may resolve to (default: its own scope as a file the
+            user named).
+        named: ``False`` for a file the user did not name (errors show none of its values).
 
     Raises:
         SpecError: malformed YAML, schema violations, duplicate feature names, bad references.
     """
     file = str(path)
-    doc = load_yaml(path)
-    validate(doc, "abstraction", file)
-    spec = parse_abstraction(doc, file)
-    return replace(spec, text=Path(path).read_text(encoding="utf-8"))
+    scope = scope if scope is not None else scope_of(path)
+    doc, text = read_yaml(path, named=named)
+    validate(doc, "abstraction", file, named=named)
+    spec = parse_abstraction(doc, file, scope=scope)
+    return replace(spec, text=text)
 
 
-def parse_abstraction(doc: Any, file: str) -> AbstractionSpec:
-    """Turn a validated document into an :class:`AbstractionSpec`."""
+def parse_abstraction(doc: Any, file: str, *, scope: Scope | None = None) -> AbstractionSpec:
+    """Turn a validated document into an :class:`AbstractionSpec` (references resolve
+    within ``scope``, by default the scope of ``file`` as a file the user named)."""
+    scope = scope if scope is not None else scope_of(file)
     a = doc[KEY]
     src = a["source"]
     source: RawSource | AbstractSource
     if "experience" in src:
         collect = None
         if "collect" in src:
-            cp = Path(file).parent / src["collect"]
-            if not str(src["collect"]).endswith((".yaml", ".yml")):  # never read other files
-                raise SpecError(f"collect spec {src['collect']!r} must be a .yaml file", file=file,
+            collect = reference(src["collect"], scope, relative_to=Path(file).parent, what="collect spec", file=file,
                                 line=line_of(doc, [KEY, "source", "collect"]))
-            if not cp.is_file():
-                raise SpecError(f"collect spec {src['collect']!r} does not exist ({cp})", file=file,
-                                line=line_of(doc, [KEY, "source", "collect"]))
-            collect = cp
         source = RawSource(src["experience"], collect)
     else:
         ref = src["abstraction"]
-        source = AbstractSource(ref, resolve_ref(ref, file, "abstract", line=line_of(doc, [KEY, "source"])))
+        source = AbstractSource(ref, resolve_ref(ref, file, "abstract", line=line_of(doc, [KEY, "source"]),
+                                                 scope=scope))
     inputs = tuple((k, v, line_of(doc, [KEY, "inputs", k])) for k, v in (a.get("inputs") or {}).items())
     steps: list[Step] = []
     seen: set[str] = set()
@@ -228,8 +240,12 @@ def _check_collect(spec: AbstractionSpec, automaton: str, collect: Path, line: i
     check_against_recorded(spec, autos[automaton], str(collect))
 
 
-def load_chain(path: str | Path) -> list[AbstractionSpec]:
+def load_chain(path: str | Path, *, scope: Scope | None = None, named: bool = True) -> list[AbstractionSpec]:
     """Load an abstraction and, recursively, the abstractions it derives from.
+
+    Every reference of the chain resolves within ``scope`` (default: the scope of
+    ``path`` as a file the user named); the files after ``path`` are not named by the
+    user (their errors show none of their values), nor is ``path`` when ``named`` is false.
 
     Returns:
         The chain from the one on raw experience (first) to ``path`` (last).
@@ -242,12 +258,13 @@ def load_chain(path: str | Path) -> list[AbstractionSpec]:
     ref_name: str | None = None
     from_file: Path = Path(path)
     p: Path | None = Path(path)
+    scope = scope if scope is not None else scope_of(path)
     while p is not None:
-        rp = p.resolve()
+        rp = real_path(p)
         if rp in seen:
             raise SpecError("abstractions derive from each other in a cycle", file=str(path))
         seen.add(rp)
-        spec = load_abstraction_spec(p)
+        spec = load_abstraction_spec(p, scope=scope, named=named and not chain)
         if ref_name is not None and spec.name != ref_name:
             raise SpecError(f"{p} defines abstraction {spec.name!r}, not {ref_name!r}", file=str(from_file))
         chain.append(spec)

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 from roll_cli.core.enums import SEP, AnchorKind, DataEvent, TaskKind
 from roll_cli.core.errors import EvaluationError, SpecError
 from roll_cli.expr import STDLIB, Compiled, ExprEnv, Function, compile_expr
-from roll_cli.spec.loader import load_yaml, load_yaml_text
+from roll_cli.spec.loader import load_yaml_text, read_yaml
 from roll_cli.spec.schemas import validate
 from roll_cli.world.base import PrimitiveSpec
 
@@ -348,15 +348,19 @@ class _EnvFactory:
     def anchor_variables(self, inv: Invariant) -> frozenset[str] | None:
         """Variable names a ``local`` of a task anchored by ``inv`` may read, or ``None``
         if that cannot be known statically."""
-        if self.plans is None or inv.program is not AnchorKind.PLAN_EXECUTION:
+        if inv.program is not AnchorKind.PLAN_EXECUTION:
+            return None
+        # a primitive's locals are its parameters, known from the world alone (no plan
+        # may be named like a primitive), so they are checked with or without plans
+        if self.primitives is not None and inv.target in self.primitives:
+            return frozenset(self.primitives[inv.target].params)
+        if self.plans is None:
             return None
         plan_map = getattr(self.plans, "plans", None)
         plan = plan_map.get(inv.target) if plan_map is not None else None
         if plan is not None:
             variables = getattr(plan, "variables", None)
             return frozenset(variables) if variables is not None else None
-        if self.primitives is not None and inv.target in self.primitives:
-            return frozenset(self.primitives[inv.target].params)
         return None
 
     def check_target(self, inv: Invariant) -> str | None:
@@ -663,11 +667,7 @@ def load_experience_spec(path: str | Path, *,
             the file and the line.
     """
     p = Path(path)
-    doc = load_yaml(p)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:  # vanished between the two reads
-        raise SpecError(f"cannot read: {exc}", file=str(path)) from None
+    doc, text = read_yaml(p)
     factory = _EnvFactory(functions=functions, fluent_names=fluent_names, plans=plans,
                           primitives=primitives, permissive=functions is None, strict_targets=strict_targets)
     spec = _build_spec(doc, text, str(path), factory)

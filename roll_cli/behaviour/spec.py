@@ -45,6 +45,7 @@ from roll_cli.core.enums import DataEvent
 from roll_cli.core.errors import SpecError
 from roll_cli.expr import STDLIB, Compiled, ExprEnv, Function, compile_expr
 from roll_cli.spec import load_yaml, validate
+from roll_cli.spec.files import reference, scope_of
 
 MISSING = "missing"
 NAMES = frozenset({"duration", "t_begin", "t_end", "outcome", "failure_class", "n_children"})
@@ -181,7 +182,8 @@ def compile_condition(node: str, given: str, bins: Sequence[float] | None = None
 
 def learned_specs_of(path: str | Path) -> list[Path]:
     """The learning spec files a behaviour model spec names under ``learned:`` (resolved
-    against its directory; each must exist).
+    against its directory, symlinks followed, inside the roots of
+    :func:`roll_cli.spec.files.allowed_roots`; each a regular ``.yaml`` file).
 
     Raises:
         SpecError: malformed YAML, schema violation, a missing file.
@@ -190,13 +192,12 @@ def learned_specs_of(path: str | Path) -> list[Path]:
     doc = load_yaml(path)
     validate(doc, "behaviour", file)
     items = doc["behaviour-model"].get("learned") or []
+    scope = scope_of(path)
     out = []
     for i, ref in enumerate(items):
-        p = Path(ref) if Path(ref).is_absolute() else Path(file).parent / ref
-        if not p.is_file():
-            line = items.lines[i] if hasattr(items, "lines") else None
-            raise SpecError(f"learned: no such learning spec {ref!r} (resolved to {p})", file=file, line=line)
-        out.append(p)
+        line = items.lines[i] if hasattr(items, "lines") and i < len(items.lines) else None
+        out.append(reference(ref, scope, relative_to=Path(file).parent, what="learned: learning spec", file=file,
+                             line=line))
     return out
 
 

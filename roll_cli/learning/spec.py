@@ -13,13 +13,16 @@ from typing import Any
 
 from roll_cli.core.durations import parse_duration as _parse_duration
 from roll_cli.core.errors import SpecError
-from roll_cli.spec.loader import line_of, load_yaml
+from roll_cli.spec.loader import line_of, read_yaml
 from roll_cli.spec.schemas import validate
 
 KEY = "learning-problem"
 DEFAULT_LEARNER = "sklearn.tree.DecisionTreeRegressor"
 DEFAULT_MIN_ROWS = 10
 DEFAULT_CV_FOLDS = 5
+#: Seconds ``roll learn`` lets a learner train (cross-validation and the final fit) when
+#: neither the spec (``learner.fit-budget``) nor ``--fit-budget`` sets a budget.
+DEFAULT_FIT_BUDGET = 600.0
 
 _FUNCTION_RE = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*\((.*)\)\s*$")
 
@@ -53,6 +56,8 @@ class LearningSpec:
             function name, which is then called with all the parameters.
         min_rows: Fewest training rows.
         cv_folds: Folds of the cross-validation.
+        fit_budget: Seconds the learner may train (``learner.fit-budget``); ``None``:
+            the caller's default (:data:`DEFAULT_FIT_BUDGET` for ``roll learn``).
         file: The spec file.
         doc_hash: Hash of the spec's own content.
         lines: Lines of the top-level keys.
@@ -78,20 +83,21 @@ class LearningSpec:
     lines: Mapping[str, int | None] = field(default_factory=dict)
     doc: str = ""
     text: str = ""
+    fit_budget: float | None = None
 
     def line(self, key: str) -> int | None:
         """The line of a top-level key of the spec."""
         return self.lines.get(key)
 
 
-def parse_duration(v: Any, *, file: str, line: int | None) -> float:
+def parse_duration(v: Any, *, file: str, line: int | None, what: str = "a half-life") -> float:
     """Seconds from a number or a text such as ``90``, ``30min``, ``12h``, ``7d``."""
     try:
         secs = _parse_duration(v)
     except ValueError as exc:
         raise SpecError(str(exc), file=file, line=line) from None
-    if secs <= 0:
-        raise SpecError("a half-life must be positive", file=file, line=line)
+    if not secs > 0 or secs == float("inf"):
+        raise SpecError(f"{what} must be a positive, finite duration", file=file, line=line)
     return secs
 
 
@@ -114,9 +120,9 @@ def load_learning_spec(path: str | Path) -> LearningSpec:
             an abstraction that cannot be found.
     """
     file = str(path)
-    doc = load_yaml(path)
+    doc, text = read_yaml(path)
     validate(doc, "learning", file)
-    return replace(parse_learning(doc, file), text=Path(path).read_text(encoding="utf-8"))
+    return replace(parse_learning(doc, file), text=text)
 
 
 def parse_learning(doc: Any, file: str) -> LearningSpec:
@@ -138,6 +144,10 @@ def parse_learning(doc: Any, file: str) -> LearningSpec:
     lines = {k: ln(k) for k in lp}
     lines["learner.class"] = line_of(doc, [KEY, "learner", "class"])
     lines["learner.params"] = line_of(doc, [KEY, "learner", "params"])
+    lines["learner.fit-budget"] = line_of(doc, [KEY, "learner", "fit-budget"])
+    budget = learner.get("fit-budget")
+    fit_budget = (parse_duration(budget, file=file, line=lines["learner.fit-budget"], what="learner.fit-budget")
+                  if budget is not None else None)
     return LearningSpec(
         name=lp["name"], function=function, params=params, experience=lp["experience"], features=features,
         target=target, learner=learner.get("class", DEFAULT_LEARNER),
@@ -145,4 +155,4 @@ def parse_learning(doc: Any, file: str) -> LearningSpec:
         half_life=half_life, fallback=lp.get("fallback"), min_rows=int(lp.get("min-rows", DEFAULT_MIN_ROWS)),
         cv_folds=int(lp.get("cv-folds", DEFAULT_CV_FOLDS)), file=file,
         doc_hash=hashlib.sha256(json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()).hexdigest(),
-        lines=lines, doc=lp.get("doc", ""))
+        lines=lines, doc=lp.get("doc", ""), fit_budget=fit_budget)

@@ -15,6 +15,7 @@ from roll_cli.expr.compiler import _CONSTANT_NAMES, Compiled, ExprEnv, Function,
 from roll_cli.expr.stdlib import STDLIB
 from roll_cli.plan import ast
 from roll_cli.plan.builtins import BUILTIN_FUNCTIONS, late_bound
+from roll_cli.spec.files import Scope, quote, real_path, reference, scope_of
 from roll_cli.spec.loader import LineDict, LineList, load_yaml
 from roll_cli.spec.schemas import validate
 from roll_cli.world.base import PrimitiveSpec
@@ -71,8 +72,13 @@ def _err(msg: str, file: str, line: int | None) -> SpecError:
     return SpecError(msg, file=file, line=line)
 
 
-def _load_files(main: Path) -> tuple[list[str], dict[str, _RawPlan], list[str]]:
-    """Load the main file and its imports (depth first), validating each one."""
+def _load_files(main: Path, scope: Scope) -> tuple[list[str], dict[str, _RawPlan], list[str]]:
+    """Load the main file and its imports (depth first), validating each one.
+
+    Imports resolve (symlinks followed) into the scope's roots
+    (:func:`roll_cli.spec.files.allowed_roots`) and must be regular ``.yaml`` files;
+    errors about an imported file show none of its values.
+    """
     order: list[str] = []
     plans: dict[str, _RawPlan] = {}
     main_plans: list[str] = []
@@ -87,17 +93,18 @@ def _load_files(main: Path) -> tuple[list[str], dict[str, _RawPlan], list[str]]:
             return
         if len(done) >= MAX_FILES:
             raise _err(f"more than {MAX_FILES} plan files are imported", str(main), None)
-        if via is not None and not path.is_file():
-            raise _err(f"imported plan file {str(path)!r} does not exist", via[0], via[1])
         file = str(path)
-        doc = load_yaml(path)
+        named = via is None
+        doc = load_yaml(path, named=named, what="imported plan file", ref_file=via[0] if via else None,
+                        ref_line=via[1] if via else None)
         _normalize(doc)
         if isinstance(doc, LineDict) and isinstance(doc.get("plans"), LineDict):
             for name in doc["plans"]:
                 if not isinstance(name, str) or not _PLAN_NAME.match(name):
-                    raise _err(f"schema violation: plan name {name!r} is not valid (letters, digits, "
+                    raise _err(f"schema violation: plan name {quote(name) if named else '(not shown)'} is not valid "
+                               "(letters, digits, "
                                "'-' and '_', starting with a letter)", file, doc["plans"].lines.get(name))
-        validate(doc, "plan", file)
+        validate(doc, "plan", file, named=named)
         done.add(path)
         order.append(file)
         for name in doc["plans"]:
@@ -112,13 +119,11 @@ def _load_files(main: Path) -> tuple[list[str], dict[str, _RawPlan], list[str]]:
                 main_plans.append(name)
         imports: LineList = doc.get("imports", LineList())
         for i, rel in enumerate(imports):
-            if not str(rel).endswith((".yaml", ".yml")):  # never read (and quote) other files
-                raise _err(f"imported plan file {rel!r} must be a .yaml file", file,
-                           imports.lines[i] if i < len(imports.lines) else None)
-            target = (path.parent / rel).resolve()
-            visit(target, (*stack, path), (file, imports.lines[i] if i < len(imports.lines) else None))
+            line = imports.lines[i] if i < len(imports.lines) else None
+            target = reference(rel, scope, relative_to=path.parent, what="import", file=file, line=line)
+            visit(target, (*stack, path), (file, line))
 
-    visit(main.resolve(), (), None)
+    visit(real_path(main), (), None)
     return order, plans, main_plans
 
 
@@ -350,7 +355,7 @@ def _check_cycles(plans: Mapping[str, ast.PlanDef]) -> None:
 
 
 def load_library(path: str | Path, *, primitives: Mapping[str, PrimitiveSpec],
-                 functions: Collection[str] = ()) -> PlanLibrary:
+                 functions: Collection[str] = (), scope: Scope | None = None) -> PlanLibrary:
     """Load a plan file and everything it imports, and check it statically.
 
     Args:
@@ -361,6 +366,8 @@ def load_library(path: str | Path, *, primitives: Mapping[str, PrimitiveSpec],
             interpreter's functions (``fluent``, ``uniform``, ``randint``, ``choice``,
             ``time``) are always known. The interpreter must supply every name given here
             that a plan uses.
+        scope: Where imports may resolve to (default: the scope of ``path`` as a file the
+            user named, :func:`roll_cli.spec.files.scope_of`).
 
     Returns:
         The library.
@@ -370,7 +377,7 @@ def load_library(path: str | Path, *, primitives: Mapping[str, PrimitiveSpec],
             unknown plan, an unknown primitive, function or variable, unknown or missing
             arguments, a call cycle that can never terminate; with file and line.
     """
-    files, raw_plans, main_plans = _load_files(Path(path))
+    files, raw_plans, main_plans = _load_files(Path(path), scope if scope is not None else scope_of(path))
     for name in raw_plans:
         if name in primitives:
             rp = raw_plans[name]

@@ -14,6 +14,7 @@ from typing import Any
 import yaml
 
 from roll_cli.core.errors import SpecError
+from roll_cli.spec.files import read_text, redact
 
 #: Refuse files larger than this (bytes): specs are small, a huge file is a mistake or an attack.
 MAX_FILE_BYTES = 4 * 1024 * 1024
@@ -79,25 +80,80 @@ _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _constru
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _construct_sequence)
 
 
-def _check_depth(node: yaml.Node, file: str, depth: int = 0) -> None:
-    if depth > MAX_DEPTH:
-        raise SpecError(f"document is nested deeper than {MAX_DEPTH} levels", file=file,
-                        line=node.start_mark.line + 1)
-    if isinstance(node, yaml.MappingNode):
-        for k, v in node.value:
-            _check_depth(k, file, depth + 1)
-            _check_depth(v, file, depth + 1)
-    elif isinstance(node, yaml.SequenceNode):
-        for v in node.value:
-            _check_depth(v, file, depth + 1)
+#: Refuse documents whose aliases would expand to more nodes than this (a "billion laughs").
+MAX_NODES = 1_000_000
 
 
-def load_yaml_text(text: str, file: str = "<string>") -> Any:
+def _check_shape(root: yaml.Node, file: str) -> None:
+    """Refuse a document nested deeper than :data:`MAX_DEPTH` or whose aliases expand to
+    more than :data:`MAX_NODES` nodes, in time linear in the document as written.
+
+    An alias is the node it names, shared: a walk of the expansion would visit a node once
+    per alias to it (exponentially often in a billion-laughs document), so both the
+    height and the expanded size are computed once per distinct node (by ``id``), in
+    post-order, without recursion.
+    """
+    if not isinstance(root, yaml.CollectionNode):
+        return
+    memo: dict[int, tuple[int, int]] = {}  # id(node) -> (height, expanded size)
+    open_: set[int] = set()  # nodes whose children are being measured: the current node's ancestors
+    stack: list[yaml.Node] = [root]
+    while stack:
+        node = stack[-1]
+        if id(node) in memo:
+            stack.pop()
+            continue
+        kids = node.value if isinstance(node, yaml.SequenceNode) else [n for kv in node.value for n in kv]
+        pending = [c for c in kids if isinstance(c, yaml.CollectionNode) and id(c) not in memo]
+        if pending:  # a node is scanned at most twice: before and after its children
+            if any(id(c) in open_ for c in pending):
+                raise SpecError("an alias refers to a value that contains it (a recursive alias)", file=file,
+                                line=node.start_mark.line + 1)
+            open_.add(id(node))
+            stack.extend(pending)
+            continue
+        stack.pop()
+        open_.discard(id(node))
+        h, n = 1, 1
+        for c in kids:
+            if isinstance(c, yaml.CollectionNode):
+                ch, cn = memo[id(c)]
+                h = max(h, ch + 1)
+                n += cn
+            else:
+                h = max(h, 2)
+                n += 1
+        if h > MAX_DEPTH + 1:
+            raise SpecError(f"document is nested deeper than {MAX_DEPTH} levels", file=file,
+                            line=node.start_mark.line + 1)
+        if n > MAX_NODES:
+            raise SpecError(f"document expands to more than {MAX_NODES:,} values through its aliases "
+                            "(a YAML alias bomb?)", file=file, line=node.start_mark.line + 1)
+        memo[id(node)] = (h, n)
+
+
+def load_yaml_text(text: str, file: str = "<string>", *, named: bool = True) -> Any:
     """Parse one YAML document safely, with line numbers.
 
+    Args:
+        text: The document.
+        file: Its file name, for errors.
+        named: ``False`` for a file the user did not name (a referenced file): error
+            messages then show no value from it (:func:`roll_cli.spec.files.redact`).
+
     Raises:
-        SpecError: malformed YAML, a tag that constructs objects, duplicate keys, too deep.
+        SpecError: malformed YAML, a tag that constructs objects, duplicate keys, too deep,
+            too many values after alias expansion.
     """
+    try:
+        return _load_text(text, file)
+    except SpecError as exc:
+        if not named:
+            exc.message = redact(exc.message)
+        raise
+
+
+def _load_text(text: str, file: str) -> Any:
     if len(text) > MAX_FILE_BYTES:
         raise SpecError(f"file is larger than {MAX_FILE_BYTES} bytes", file=file)
     try:
@@ -106,7 +162,7 @@ def load_yaml_text(text: str, file: str = "<string>") -> Any:
             node = loader.get_single_node()
             if node is None:
                 raise SpecError("the file is empty", file=file, line=1)
-            _check_depth(node, file)
+            _check_shape(node, file)
             return loader.construct_document(node)
         finally:
             loader.dispose()
@@ -120,26 +176,33 @@ def load_yaml_text(text: str, file: str = "<string>") -> Any:
             problem = f"YAML tags that construct objects are not allowed ({problem.split('tag')[-1].strip()})"
         raise SpecError(f"malformed YAML: {problem}", file=file, line=line) from None
     except yaml.YAMLError as exc:
-        raise SpecError(f"malformed YAML: {exc}", file=file) from None
+        raise SpecError(f"malformed YAML: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}",
+                        file=file) from None
     except RecursionError:
         raise SpecError("document is nested too deeply", file=file) from None
 
 
-def load_yaml(path: str | Path) -> Any:
-    """Read and parse a YAML file safely (see :func:`load_yaml_text`)."""
-    p = Path(path)
-    try:
-        size = p.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise SpecError(f"file is larger than {MAX_FILE_BYTES} bytes", file=str(path))
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SpecError("no such file", file=str(path)) from None
-    except IsADirectoryError:
-        raise SpecError("is a directory, not a file", file=str(path)) from None
-    except UnicodeDecodeError:
-        raise SpecError("is not UTF-8 text", file=str(path)) from None
-    return load_yaml_text(text, file=str(path))
+def load_yaml(path: str | Path, *, named: bool = True, what: str = "file", ref_file: str | None = None,
+              ref_line: int | None = None) -> Any:
+    """Read and parse a YAML file safely (see :func:`load_yaml_text` and :func:`read_yaml`)."""
+    return read_yaml(path, named=named, what=what, ref_file=ref_file, ref_line=ref_line)[0]
+
+
+def read_yaml(path: str | Path, *, named: bool = True, what: str = "file", ref_file: str | None = None,
+              ref_line: int | None = None) -> tuple[Any, str]:
+    """Read and parse a YAML file safely; return the document and the text it was parsed from.
+
+    The file must be a regular file (symlinks followed; a directory, FIFO or device is
+    refused before it is opened: :func:`roll_cli.spec.files.read_text`).
+
+    Args:
+        path: The file.
+        named: ``False`` for a file the user did not name (see :func:`load_yaml_text`).
+        what, ref_file, ref_line: For a referenced file, what it is and where it is
+            referenced: errors about its kind or size then name that place.
+    """
+    text = read_text(path, limit=MAX_FILE_BYTES, what=what, file=ref_file, line=ref_line)
+    return load_yaml_text(text, file=str(path), named=named), text
 
 
 def line_of(doc: Any, path: list[Any] | tuple[Any, ...]) -> int | None:

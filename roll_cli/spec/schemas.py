@@ -8,6 +8,7 @@ from importlib import resources
 from typing import Any
 
 from roll_cli.core.errors import SpecError
+from roll_cli.spec.files import quote
 from roll_cli.spec.loader import line_of
 
 #: Spec kinds and the top-level key that identifies each in a file.
@@ -53,16 +54,62 @@ def detect_kind(doc: Any, file: str) -> str:
                     file=file, line=getattr(doc, "line", 1))
 
 
-def _describe(error: Any) -> str:
-    where = "/".join(str(p) for p in error.absolute_path)
+def _describe(error: Any, named: bool = True) -> str:
+    """One schema problem in words. For a file the user named, a value of the file is
+    quoted on one short line (:func:`roll_cli.spec.files.quote`); for a file the user did
+    not name, neither its values nor its keys are shown (:func:`_safe_message`)."""
+    if not named:
+        return _safe_message(error)
+    where = "/".join(quote(p, 24) if not isinstance(p, (str, int)) else str(p)[:24] for p in error.absolute_path)
     msg = error.message
+    inst = error.instance
+    try:
+        shown = repr(inst)
+    except Exception:
+        shown = ""
+    if shown and msg.startswith(shown):  # jsonschema starts most messages with the value's repr
+        msg = quote(inst) + msg[len(shown):]
+    msg = msg.replace("\n", " ")
     if len(msg) > 300:
-        msg = msg[:300] + "..."
+        msg = msg[:299] + "…"
     return f"{msg} (at {where})" if where else msg
 
 
-def validate(doc: Any, kind: str, file: str) -> None:
+def _safe_message(error: Any) -> str:
+    """A schema problem described by the schema alone (the words come from roll's schema,
+    never from the document)."""
+    v, want = error.validator, error.validator_value
+    if v == "type":
+        return f"a value is not of type {want if isinstance(want, str) else ' or '.join(want)}"
+    if v == "required" and isinstance(error.instance, dict):
+        missing = [k for k in want if k not in error.instance]
+        return f"a required key is missing ({', '.join(map(str, missing))})" if missing else "a required key is missing"
+    if v in ("additionalProperties", "unevaluatedProperties"):
+        return "a key is not allowed here"
+    if v == "propertyNames":
+        return "a key is not a valid name"
+    if v in ("enum", "const"):
+        return "a value is not one of those allowed"
+    if v in ("pattern", "format"):
+        return "a value does not have the required form"
+    if v in ("minLength", "maxLength", "minItems", "maxItems", "minProperties", "maxProperties"):
+        return f"a value breaks the schema's {v} of {want}"
+    if v in ("minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum", "multipleOf"):
+        return f"a number breaks the schema's {v} of {want}"
+    if v in ("oneOf", "anyOf", "allOf", "not"):
+        return "a value matches none of the allowed forms"
+    return f"the schema's {v} check failed"
+
+
+def validate(doc: Any, kind: str, file: str, *, named: bool = True) -> None:
     """Validate a loaded document against its kind's schema.
+
+    Args:
+        doc: The loaded document.
+        kind: Its kind (one of :data:`SCHEMA_KINDS`).
+        file: Its file.
+        named: ``False`` for a file the user did not name (a referenced file): the error
+            then gives its name and line but none of its values or keys.
 
     Raises:
         SpecError: naming the file, the line of the offending value and what is wrong.
@@ -80,13 +127,13 @@ def validate(doc: Any, kind: str, file: str) -> None:
         best = jsonschema.exceptions.best_match(errors)
     except TypeError:  # its ordering compares paths; a YAML key 0 beside 'goal' cannot be ordered
         best = min(errors, key=lambda e: (len(e.absolute_path), [str(p) for p in e.absolute_path]))
-    line = line_of(doc, list(best.absolute_path))
-    others = sorted(((line_of(doc, list(e.absolute_path)) or 0, _describe(_deepest(e)))
+    line = line_of(doc, list(best.absolute_path)) or 1
+    others = sorted(((line_of(doc, list(e.absolute_path)) or 0, _describe(_deepest(e), named))
                      for e in errors if e is not best), key=lambda x: x[0])
     more = "".join(f"; also line {ln}: {msg}" if ln else f"; also: {msg}" for ln, msg in others[:_MORE])
     if len(others) > _MORE:
         more += f" (and {len(others) - _MORE} more problem(s))"
-    raise SpecError(f"schema violation: {_describe(best)}{more}", file=file, line=line)
+    raise SpecError(f"schema violation: {_describe(best, named)}{more}", file=file, line=line)
 
 
 #: How many further schema problems an error message lists after the first.

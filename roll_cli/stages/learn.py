@@ -59,11 +59,13 @@ class LearnResult:
     abstraction: AbstractResult
 
     def to_json(self) -> dict[str, Any]:
-        """Plain data for ``--json`` and the CLI table."""
+        """Plain data for ``--json`` and the CLI's words: ``new_experience_rows`` are the
+        rows that bringing the abstraction up to date added before training (0: it was
+        up to date), not the training rows (``training_rows``)."""
         return {
             "name": self.name, "function": self.function, "version": self.version,
             "spec_hash": self.spec_hash, "experience": self.experience,
-            "experience_version": self.experience_hash[:12], "learner": self.learner, "kind": self.kind,
+            "experience_version": self.experience_hash, "learner": self.learner, "kind": self.kind,
             "training_rows": self.n_rows, "dropped_rows": self.n_dropped,
             **{f"cv_{k}": (round(v, 4) if k != "folds" else int(v)) for k, v in self.metrics.items()},
             "new_experience_rows": self.abstraction.written,

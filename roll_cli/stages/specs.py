@@ -11,14 +11,17 @@ from roll_cli.core.errors import SpecError, StoreError
 from roll_cli.spec import detect_kind, load_yaml
 
 
-def validate_file(path: str | Path, learned: Sequence[str | Path] = ()) -> str:
+def validate_file(path: str | Path, learned: Sequence[str | Path] = (), *, plan: str | Path | None = None,
+                  world: str | None = None) -> str:
     """Validate one file against its kind's JSON Schema, then load it fully (names,
     expressions, references), and return its kind.
 
     Plans are checked against the default kitchen's primitives and functions, plus the
-    functions of the ``learned`` learning specs (plans may call them); experience
-    specs against the fluents of the default kitchen (plan locals cannot be checked
-    without a plan and are checked by ``roll collect``).
+    functions of the ``learned`` learning specs (plans may call them). Experience specs
+    get the check ``roll collect`` runs before its first run
+    (:func:`roll_cli.stages.run.check_experience_specs`), against ``world`` (default:
+    the kitchen) and the plans of ``plan``; without ``plan`` the locals of automata
+    anchored to plans are not checked (those anchored to primitives are).
 
     Raises:
         SpecError: naming the file, the line and what is wrong.
@@ -32,8 +35,9 @@ def validate_file(path: str | Path, learned: Sequence[str | Path] = ()) -> str:
         from roll_cli.learning import load_learning_spec
         from roll_cli.plan import check_against_world, load_library
 
+        learned_names = [load_learning_spec(f).function for f in learned]  # files first: before the world is built
         prims, fns, fluents = _kitchen_interface()
-        names = [*fns, *(load_learning_spec(f).function for f in learned)]
+        names = [*fns, *learned_names]
         try:
             lib = load_library(path, primitives=prims, functions=tuple(names))
         except SpecError as exc:
@@ -43,10 +47,7 @@ def validate_file(path: str | Path, learned: Sequence[str | Path] = ()) -> str:
             raise
         check_against_world(lib, functions=names, fluent_names=fluents, primitives=prims, world_name="kitchen")
     elif kind == "experience":
-        from roll_cli.automata import load_experience_spec
-
-        prims, fns, fluents = _kitchen_interface()
-        load_experience_spec(path, primitives=prims, fluent_names=fluents, functions=fns)
+        _check_experience(path, learned, plan, world)
     elif kind == "world":
         from roll_cli.world.kitchen import load_layout
 
@@ -65,6 +66,30 @@ def validate_file(path: str | Path, learned: Sequence[str | Path] = ()) -> str:
 
         load_behaviour_spec(path, checked_learned_functions(learned_specs_of(path)))
     return kind
+
+
+def _check_experience(path: str | Path, learned: Sequence[str | Path], plan: str | Path | None,
+                      world: str | None) -> None:
+    """``roll collect``'s check of an experience spec (the same function), against the
+    plans of ``plan`` and ``world`` as collect would load them."""
+    from roll_cli.stages.model import checked_learned_functions
+    from roll_cli.stages.run import check_experience_specs
+    from roll_cli.stages.session import open_session, open_world
+
+    learned_fns = checked_learned_functions([Path(f) for f in learned])
+    if plan is not None:
+        session = open_session(plan, world_file=world, learned=learned_fns)
+        try:
+            check_experience_specs([path], world=session.world, functions=session.functions,
+                                   library=session.library)
+        finally:
+            session.close()
+        return
+    w = open_world(world)
+    try:
+        check_experience_specs([path], world=w, functions={**dict(w.functions()), **learned_fns})
+    finally:
+        w.close()
 
 
 def _kitchen_interface() -> tuple[Any, Any, Any]:
@@ -120,7 +145,8 @@ class WorldMap:
 
 
 def draw_world_map(world_file: str | None, out: str | Path, *, run_id: int | None = None,
-                   store_url: str | None = None) -> WorldMap:
+                   store_url: str | None = None, force: bool = False,
+                   lock_timeout: float | None = None) -> WorldMap:
     """Draw a world's top-down map, with the robot's driven path of a stored run.
 
     With ``run_id``, the run is looked up first and its world (``runs.world``, the
@@ -134,24 +160,32 @@ def draw_world_map(world_file: str | None, out: str | Path, *, run_id: int | Non
             not a layout under ``data/worlds/`` (give it with ``world_file``), is defined
             by several files there, or is the toy world (no map).
     """
+    from roll_cli.core.outputs import atomic_path, check_output
+    from roll_cli.stages.session import output_policy
     from roll_cli.world.kitchen import load_layout
     from roll_cli.world.kitchen.render import render_map
 
+    policy = output_policy(force, store_url, inputs=(world_file,))
+    target = check_output(out, policy, what="map")
     if run_id is None:
         layout = load_layout(world_file)
-        return WorldMap(render_map(layout, Path(out)), layout.file, layout.name)
+        with atomic_path(target, policy.protecting(layout.file), what="map") as tmp:
+            render_map(layout, tmp)
+        return WorldMap(target, layout.file, layout.name)
     if store_url is None:
         raise StoreError("--run needs a store (--store or ROLL_STORE)")
     from roll_cli.store import open_store
 
-    store = open_store(store_url, create=False)
+    store = open_store(store_url, readonly=True, lock_timeout=lock_timeout)
     try:
         run = store.run(run_id)  # StoreError "no run N" before anything is drawn
         layout = _run_layout(run.id, run.world, world_file)
         path_xy = store.robot_path(run.id, "robot-path") or navigation_path(store, run.id, layout)
     finally:
         store.close()
-    return WorldMap(render_map(layout, Path(out), path_xy=path_xy), layout.file, layout.name, run.id, len(path_xy))
+    with atomic_path(target, policy.protecting(layout.file), what="map") as tmp:
+        render_map(layout, tmp, path_xy=path_xy)
+    return WorldMap(target, layout.file, layout.name, run.id, len(path_xy))
 
 
 def _run_layout(run_id: int, world_name: str, world_file: str | None) -> Any:

@@ -9,6 +9,7 @@ from typing import Any
 
 from roll_cli.core.errors import SpecError
 from roll_cli.core.geometry import Pose
+from roll_cli.spec.files import Scope, quote, read_bytes, reference, scope_of
 from roll_cli.spec.loader import line_of, load_yaml
 from roll_cli.spec.schemas import validate
 
@@ -205,11 +206,48 @@ def _pick(d: Any, keys: tuple[str, ...]) -> dict[str, Any]:
 def resolve_world_path(path: str | Path | None) -> Path:
     """Find a world file: as given (or the default), relative to the current directory,
     then to the repository root."""
+    return _world_path(path)[0]
+
+
+def _world_path(path: str | Path | None) -> tuple[Path, Path | None]:
+    """The world file (see :func:`resolve_world_path`) and the directory a relative path
+    was found under when that is not the working directory (the repository root)."""
     p = Path(path) if path is not None else DEFAULT_WORLD
-    if p.is_absolute() or p.exists():
-        return p
+    if p.is_absolute() or p.exists() or p.is_symlink():
+        return p, None
     alt = REPO_ROOT / p
-    return alt if alt.exists() else p
+    return (alt, REPO_ROOT) if alt.exists() else (p, None)
+
+
+#: The largest robot description (URDF) read (bytes).
+MAX_URDF_BYTES = 4 * 1024 * 1024
+
+
+def check_urdf(urdf: Path, *, world_file: str) -> None:
+    """Parse a robot description as XML (without pybullet): a ``<robot>`` root with a
+    ``<link>``. The messages name the URDF and its line, never its content.
+
+    Raises:
+        SpecError: not a regular file, too large, not well-formed XML, not a URDF.
+    """
+    import xml.etree.ElementTree as ET
+    from xml.parsers import expat
+
+    data = read_bytes(urdf, limit=MAX_URDF_BYTES, what="robot description")
+    where = f"(robot.urdf of world {world_file})"
+    try:
+        root = ET.fromstring(data)  # noqa: S314 - expat >= 2.4 bounds entity expansion; no external entities
+    except ET.ParseError as exc:
+        line, _col = getattr(exc, "position", (None, None))
+        problem = expat.errors.messages.get(getattr(exc, "code", -1), "syntax error")
+        raise SpecError(f"robot description is not well-formed XML ({problem}) {where}", file=str(urdf),
+                        line=line) from None
+    if root.tag != "robot":
+        raise SpecError(f"robot description is not a URDF: its root element is not <robot> {where}", file=str(urdf),
+                        line=1)
+    if root.find("link") is None:
+        raise SpecError(f"robot description is not a valid URDF: it has no <link> element {where}",
+                        file=str(urdf), line=1)
 
 
 #: Where :func:`find_world_files` looks for layouts by name (cwd first, then the repo).
@@ -273,8 +311,9 @@ def load_layout(path: str | Path | None = None) -> Layout:
         SpecError: malformed YAML, schema violations, unknown or duplicate names, objects
             on unknown furniture, places inside furniture, missing robot description.
     """
-    p = resolve_world_path(path)
+    p, base = _world_path(path)
     file = str(p)
+    scope: Scope = scope_of(p, base=base)
     doc = load_yaml(p)
     validate(doc, "world", file)
     _reject_non_finite(doc, file)
@@ -297,13 +336,17 @@ def load_layout(path: str | Path | None = None) -> Layout:
 
     rb = w["robot"]
     urdf = Path(rb["urdf"])
+    uline = line_of(doc, ["world", "robot", "urdf"])
     if not urdf.is_absolute():
         cand = [p.parent / urdf, Path.cwd() / urdf, REPO_ROOT / urdf]
-        urdf = next((c for c in cand if c.exists()), cand[0])
-    if not urdf.exists():
-        raise err(f"robot description {rb['urdf']!r} not found (looked for {urdf})", ["robot", "urdf"])
+        urdf = next((c for c in cand if c.exists() or c.is_symlink()), cand[0])
+    if not (urdf.exists() or urdf.is_symlink()):
+        raise err(f"robot description {quote(rb['urdf'])} not found (looked for {urdf})", ["robot", "urdf"])
+    urdf = reference(urdf, scope, relative_to=Path.cwd(), what="robot description", file=file, line=uline,
+                     suffixes=None)
+    check_urdf(urdf, world_file=file)
     params = {k: v for k, v in rb.items() if k not in ("urdf", "start")}
-    robot = RobotSpec(urdf=urdf.resolve(), start=_pose(rb["start"]), **params)
+    robot = RobotSpec(urdf=urdf, start=_pose(rb["start"]), **params)
 
     names: dict[str, list[Any]] = {}
     furniture = []
