@@ -7,6 +7,15 @@ not stored as raw experience, so they never leak into training.
 
 Each prediction is made from the raw values at the task's begin, through the learning
 problem's input conversion: exactly what a plan calling the learned function would get.
+
+A model is never scored on a run it trained on (docs/decisions.md): the simulation is
+deterministic, so an evaluation run with the plan, world, seed and arguments of one of
+the scored model version's training runs replays it. Before any run starts, the runs of
+the model's training experiences (``trained_on``) are compared with the evaluation
+runs; a repeat is refused (:class:`TrainingRunsError`, exit 2) unless
+``allow_training_runs`` is given, and the evaluation is then stored with that flag.
+Evaluation seeds default to :data:`DEFAULT_EVALUATION_SEED` and up, a range that
+``roll run`` and ``roll collect`` (seed 0 and up) never reach by default.
 """
 
 from __future__ import annotations
@@ -21,6 +30,101 @@ from roll_cli.core.records import Experience
 from roll_cli.evaluation import PredictorScore, score
 from roll_cli.stages.run import RunResult, execute, load_specs
 from roll_cli.stages.session import open_session
+from roll_cli.store.rows import RunRow
+
+#: The first evaluation seed by default: far above the seeds ``roll run`` and ``roll
+#: collect`` use by default (0, 1, 2, ...), so default evaluation runs are never
+#: default training runs.
+DEFAULT_EVALUATION_SEED = 1_000_000
+
+#: Colliding runs named in a refusal before the rest are counted.
+_NAMED = 5
+
+
+class TrainingRunsError(LearningError):
+    """An evaluation run would repeat a run the scored model trained on, or the store
+    cannot tell which runs it trained on."""
+
+
+@dataclass(frozen=True)
+class TrainingRepeat:
+    """An evaluation run that repeats a training run of a scored model version."""
+
+    model: str
+    version: int
+    seed: int
+    run: RunRow
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain data for ``--json`` and the stored evaluation."""
+        return {"model": self.model, "version": self.version, "seed": self.seed, "training_run": self.run.id,
+                "plan": self.run.plan, "world": self.run.world, "args": self.run.args}
+
+
+@dataclass(frozen=True)
+class HeldOutCheck:
+    """What the training-run check found for the scored model versions.
+
+    Attributes:
+        repeats: Evaluation runs that repeat a training run.
+        unknown: Per model version (``name vN``), why its training runs cannot all be
+            known (no training ids stored, or training experiences pruned).
+    """
+
+    repeats: tuple[TrainingRepeat, ...] = ()
+    unknown: tuple[str, ...] = ()
+
+    @property
+    def clean(self) -> bool:
+        """Every evaluation run is known not to be a training run."""
+        return not self.repeats and not self.unknown
+
+    def message(self) -> str:
+        """One line naming the colliding runs (the first few per model) and what to do."""
+        parts: list[str] = []
+        by_model: dict[tuple[str, int], list[TrainingRepeat]] = {}
+        for r in self.repeats:
+            by_model.setdefault((r.model, r.version), []).append(r)
+        for (m, v), reps in by_model.items():
+            named = ", ".join(f"run {r.run.id} (plan {r.run.plan!r}, seed {r.seed})" for r in reps[:_NAMED])
+            more = f" and {len(reps) - _NAMED} more" if len(reps) > _NAMED else ""
+            parts.append(f"model {m!r} v{v} trained on {named}{more}")
+        text = ("evaluation runs would repeat training runs (same plan, world, seed and arguments, and the "
+                "simulation is deterministic): " + "; ".join(parts)) if parts else ""
+        if self.unknown:
+            text += ("; also: " if text else "cannot check that the evaluation runs are held out: ")
+            text += "; ".join(self.unknown)
+        fix = (f"Choose other seeds with --seed (evaluate's default, {DEFAULT_EVALUATION_SEED}, is outside "
+               "collection's default range), or pass --allow-training-runs to score on them anyway"
+               if self.repeats else "Pass --allow-training-runs to evaluate anyway")
+        return f"{text}. {fix} (the evaluation is then stored with that flag)"
+
+
+def check_held_out(store: Any, models: Sequence[tuple[str, int]], *, plan: str, world: str,
+                   seeds: Sequence[int], args: dict[str, Any]) -> HeldOutCheck:
+    """Compare the evaluation runs (``plan``, ``world``, each of ``seeds``, ``args``)
+    with the training runs of each model version (name, version).
+
+    The training runs are those of the experiences the version's rows came from
+    (``trained_on``, stored by ``roll learn``). Linear in the training ids and runs.
+    """
+    wanted = {int(s) for s in seeds}
+    repeats: list[TrainingRepeat] = []
+    unknown: list[str] = []
+    for name, version in dict.fromkeys(models):  # a model given twice is checked once
+        row = store.model(name, version)
+        ids = row.trained_on
+        if not ids:
+            unknown.append(f"model {name!r} v{version} stores no training experience ids")
+            continue
+        train_runs, missing = store.runs_of_experiences(ids)
+        if missing:
+            unknown.append(f"{missing} of the {len(set(ids))} experiences model {name!r} v{version} trained on "
+                           "are no longer in the store (pruned?)")
+        repeats.extend(TrainingRepeat(name, version, r.seed, r) for r in train_runs
+                       if r.plan == plan and r.world == world and r.seed in wanted and (r.args or {}) == args)
+    repeats.sort(key=lambda r: (r.model, r.version, r.seed, r.run.id))
+    return HeldOutCheck(tuple(repeats), tuple(unknown))
 
 
 @dataclass(frozen=True)
@@ -42,6 +146,9 @@ class EvaluateResult:
     predictors: list[PredictorScore]
     predictions: list[Prediction] = field(default_factory=list)
     evaluation_ids: list[int] = field(default_factory=list)
+    #: The training-run check; not clean only with ``allow_training_runs``.
+    held_out: HeldOutCheck = field(default_factory=HeldOutCheck)
+    allow_training_runs: bool = False
 
     def score(self, name: str) -> PredictorScore:
         """The score of one predictor."""
@@ -55,9 +162,14 @@ class EvaluateResult:
         return {
             "plan": self.plan,
             "runs": [r.run_id for r in self.runs],
+            "seeds": [r.summary.info.seed for r in self.runs],
             "tasks": len(self.predictions),
             "predictors": [p.to_json() for p in self.predictors],
             "evaluation_ids": self.evaluation_ids,
+            "held_out": self.held_out.clean,
+            "allow_training_runs": self.allow_training_runs,
+            "repeated_training_runs": [r.to_json() for r in self.held_out.repeats],
+            "unchecked": list(self.held_out.unknown),
         }
 
 
@@ -106,9 +218,10 @@ def _baseline(expr: str, params: Sequence[str], functions: dict[str, Any]) -> An
 
 
 def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, plan_name: str | None = None,
-             baselines: Sequence[str] = (), runs: int = 1, seed: int = 0, world_file: str | None = None,
-             names: dict[str, str] | None = None, evaluation_name: str | None = None,
-             lock_timeout: float | None = None) -> EvaluateResult:
+             baselines: Sequence[str] = (), runs: int = 1, seed: int | None = None,
+             world_file: str | None = None, names: dict[str, str] | None = None,
+             evaluation_name: str | None = None, lock_timeout: float | None = None,
+             allow_training_runs: bool = False, command: str = "evaluate") -> EvaluateResult:
     """Run ``plan`` ``runs`` times and score each model and baseline on its tasks.
 
     Args:
@@ -119,12 +232,19 @@ def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, pl
         baselines: Programmed functions (names or expressions over the first model's
             function parameters), e.g. ``programmed_navigation_time``.
         runs: Evaluation runs (seeds ``seed``, ``seed+1``, ...).
-        seed: The first seed.
+        seed: The first seed (default :data:`DEFAULT_EVALUATION_SEED`).
         world_file: The world layout.
         names: Display names of the predictors (model name or baseline -> label).
         evaluation_name: Name the evaluation is stored under (default: the models' names).
+        allow_training_runs: Score even on runs that repeat a scored model's training
+            runs, or when its training runs cannot be known; stored in the evaluation's meta.
+        command: The roll command that makes the runs, stored with each run
+            (``experiment`` when figure 7 evaluates).
 
     Raises:
+        TrainingRunsError: an evaluation run would repeat a training run of a scored
+            model version (or its training runs are unknown), without
+            ``allow_training_runs``; found before any run, nothing is written.
         SpecError, LearningError, StoreError: bad input (specs, models, plan, baselines),
             found before any run, and nothing is written then. A plan whose runs record
             no task of the learning problem's automaton raises LearningError after the
@@ -161,8 +281,16 @@ def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, pl
             base = [(b, _baseline(b, first_problem.spec.params, session.functions)) for b in baselines]
             listener = AutomataListener(specs, functions=session.functions, fluents=session.world)
             plan = plan_name or session.library.default_plan
-            results = execute(session, store, plan, {}, [seed + i for i in range(runs)], automata=listener,
-                              store_experiences=False)
+            first = DEFAULT_EVALUATION_SEED if seed is None else seed
+            seeds = [first + i for i in range(runs)]
+            args: dict[str, Any] = {}
+            session.library.get(plan)  # an unknown --plan-name is a SpecError before the check
+            held_out = check_held_out(store, [(p.name, int(v)) for p, _a, v, _m in loaded], plan=plan,
+                                      world=session.world.name, seeds=seeds, args=args)
+            if not held_out.clean and not allow_training_runs:
+                raise TrainingRunsError(held_out.message())
+            results = execute(session, store, plan, args, seeds, automata=listener, store_experiences=False,
+                              command=command)
         finally:
             session.close()
         predictions: list[Prediction] = []
@@ -193,11 +321,15 @@ def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, pl
         meta = {"models": {labels.get(p.name, p.name): {"problem": p.name, "version": int(v)}
                            for p, _a, v, _m in loaded},
                 "baselines": {labels.get(b, b): b for b, _c in base}, "plan": plan, "plan_file": str(plan_file),
-                "seeds": [r.summary.info.seed for r in results], "target": target, "automaton": automaton}
+                "seeds": [r.summary.info.seed for r in results], "target": target, "automaton": automaton,
+                "allow_training_runs": bool(allow_training_runs), "held_out": held_out.clean,
+                "repeated_training_runs": [r.to_json() for r in held_out.repeats],
+                "unchecked": list(held_out.unknown)}
         ev_ids = [store.save_evaluation(ev_name, run_id, [
             {"experience": x.experience_key, "actual": x.actual, **x.predicted} for x in preds_], meta)
             for run_id, preds_ in per_run.items()]
-        return EvaluateResult(plan=plan, runs=results, predictors=scores, predictions=predictions, evaluation_ids=ev_ids)
+        return EvaluateResult(plan=plan, runs=results, predictors=scores, predictions=predictions, evaluation_ids=ev_ids,
+                              held_out=held_out, allow_training_runs=allow_training_runs)
     finally:
         store.close()
 
