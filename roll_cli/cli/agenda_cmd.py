@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import typer
 
@@ -29,7 +29,8 @@ def agenda(
     lock_wait: LockTimeoutOpt = None,
     min_count: Annotated[int, typer.Option("--min-count", min=1, help="Fewest tasks in a context (and elsewhere) to test it.")] = 5,
     alpha: Annotated[float, typer.Option("--alpha", min=0.0, max=1.0, help="Adjusted p-value for a finding.")] = 0.05,
-    correction: Annotated[str, typer.Option("--correction", help="bh (Benjamini-Hochberg) or holm.")] = "bh",
+    correction: Annotated[Literal["bh", "holm"], typer.Option(
+        "--correction", help="Multiple-testing correction: bh (Benjamini-Hochberg) or holm.")] = "bh",
     plan: Annotated[str | None, typer.Option("--plan", help="Only runs of this plan (name).")] = None,
     out: Annotated[Path | None, typer.Option("--out", help="Write one experience spec per finding into this directory.")] = None,
     force: ForceOpt = False,

@@ -7,7 +7,7 @@ SQLAlchemy) are imported inside the commands, so ``roll --help`` starts fast.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import typer
 from rich.markup import escape
@@ -16,6 +16,7 @@ from roll_cli.cli.common import (
     ForceOpt,
     JsonOpt,
     LockTimeoutOpt,
+    RollGroup,
     StoreOpt,
     lock_timeout,
     print_json,
@@ -33,10 +34,11 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
     rich_markup_mode="rich",
+    cls=RollGroup,
 )
-spec_app = typer.Typer(help="Validate and show specs and plans.", no_args_is_help=True)
-world_app = typer.Typer(help="Look at worlds.", no_args_is_help=True)
-experiment_app = typer.Typer(help="Reproduce the paper's experiments.", no_args_is_help=True)
+spec_app = typer.Typer(help="Validate and show specs and plans.", no_args_is_help=True, cls=RollGroup)
+world_app = typer.Typer(help="Look at worlds.", no_args_is_help=True, cls=RollGroup)
+experiment_app = typer.Typer(help="Reproduce the paper's experiments.", no_args_is_help=True, cls=RollGroup)
 app.add_typer(spec_app, name="spec")
 app.add_typer(world_app, name="world")
 app.add_typer(experiment_app, name="experiment")
@@ -90,10 +92,17 @@ def run(
     if json_out:
         print_json(result.to_json())
     else:
-        console.print(task_tree(result.summary))
+        from roll_cli.cli.render import run_report
+
+        console.print(task_tree(result.summary, run_id=result.run_id))
+        for line in run_report(result):
+            console.print(line)
         print_warnings(result.summary.listener_errors)
         console.print(f"stored as run [bold]{result.run_id}[/] in {escape(store_url(store))}")
     if result.summary.status != RunStatus.SUCCEEDED:
+        from roll_cli.cli.render import run_failure
+
+        err_console.print(run_failure(result.summary), soft_wrap=True, markup=False, emoji=False)
         raise typer.Exit(1)
 
 
@@ -119,10 +128,10 @@ def collect(
 
     wait = lock_timeout(lock_wait)
     plan_args = parse_args_yaml(args)
-    with progress_bar("collecting", runs, enabled=not json_out) as advance:
+    with progress_bar("collecting", runs, enabled=not json_out, unit="run") as advance:
         result = stage.collect(spec, plan, store_url(store), plan_name=plan_name, runs=runs, seed=seed,
                                world_file=world, args=plan_args, learned_specs=learned or (),
-                               on_run=lambda r: advance(1, f"run {r.run_id}: {r.summary.status}"), lock_timeout=wait,
+                               on_run=lambda r: advance(1, str(r.summary.status)), lock_timeout=wait,
                                on_start=lambda: advance(0))
     if json_out:
         print_json(result.to_json())
@@ -145,9 +154,10 @@ def abstract(
     json_out: JsonOpt = False,
 ) -> None:
     """Turn raw experiences into abstract ones (incrementally) and store them."""
+    from roll_cli.cli.render import abstract_report
     from roll_cli.stages.abstract import abstract as stage
 
-    _show("abstraction", stage(spec, store_url(store), lock_timeout=lock_timeout(lock_wait)).to_json(), json_out)
+    _show(stage(spec, store_url(store), lock_timeout=lock_timeout(lock_wait)).to_json(), json_out, abstract_report)
 
 
 @app.command()
@@ -163,20 +173,22 @@ def learn(
     json_out: JsonOpt = False,
 ) -> None:
     """Train a learning problem's model on its experience and store it (skops)."""
+    from roll_cli.cli.render import learn_report
     from roll_cli.stages.learn import learn as stage
 
-    _show("learned", stage(spec, store_url(store), lock_timeout=lock_timeout(lock_wait),
-                           fit_budget=fit_budget).to_json(), json_out)
+    _show(stage(spec, store_url(store), lock_timeout=lock_timeout(lock_wait),
+                fit_budget=fit_budget).to_json(), json_out, learn_report)
 
 
-def _show(title: str, data: dict[str, Any], json_out: bool) -> None:
-    """A stage result as JSON or as a two-column rich table."""
+def _show(data: dict[str, Any], json_out: bool, words: Any) -> None:
+    """A stage result as JSON, or in words (``words(data)``: lines of rich markup)."""
     if json_out:
         print_json(data)
         return
-    from roll_cli.cli.render import console, kv_table
+    from roll_cli.cli.render import console
 
-    console.print(kv_table(f"{title} {data.get('name', '')}", list(data.items())))
+    for line in words(data):
+        console.print(line)
 
 
 @app.command()
@@ -186,34 +198,52 @@ def evaluate(
     plan: Annotated[Path, typer.Option("--plan", help="Plan file to run.")],
     plan_name: PlanNameOpt = None,
     baseline: Annotated[list[str] | None, typer.Option("--baseline", help="Programmed function to compare (repeatable).")] = None,
-    runs: Annotated[int, typer.Option("--runs", min=1)] = 1,
-    seed: SeedOpt = 0,
+    runs: Annotated[int, typer.Option("--runs", min=1, help="How many evaluation runs (seeds SEED, SEED+1, ...).")] = 1,
+    seed: Annotated[int | None, typer.Option(
+        "--seed", help="Seed of the first evaluation run (default 1000000, which roll run and roll collect, "
+                       "starting at 0, never reach by default).")] = None,
     world: WorldOpt = None,
     store: StoreOpt = None,
     lock_wait: LockTimeoutOpt = None,
+    allow_training_runs: Annotated[bool, typer.Option(
+        "--allow-training-runs",
+        help="Score even on runs that repeat a scored model's training runs (same plan, world, seed and "
+             "arguments) or when they cannot be known; stored with the evaluation.")] = False,
     json_out: JsonOpt = False,
 ) -> None:
-    """Run a plan and compare learned models and programmed functions with what happened."""
-    from roll_cli.cli.render import console, rows_table
+    """Run a plan and compare learned models and programmed functions with what happened.
+
+    Refused (exit 2) if an evaluation run would repeat one of a scored model's training runs."""
+    from roll_cli.cli.render import console, print_warnings, rows_table
     from roll_cli.stages.evaluate import evaluate as stage
 
     result = stage(model, plan, store_url(store), plan_name=plan_name, baselines=baseline or (), runs=runs,
-                   seed=seed, world_file=world, lock_timeout=lock_timeout(lock_wait))
+                   seed=seed, world_file=world, lock_timeout=lock_timeout(lock_wait),
+                   allow_training_runs=allow_training_runs)
+    warnings = [f"--allow-training-runs: scored on {len(result.held_out.repeats)} run(s) that repeat training "
+                f"runs ({', '.join(sorted({f'{r.model} v{r.version}' for r in result.held_out.repeats}))}): "
+                "these errors are not held-out errors"] if result.held_out.repeats else []
+    warnings += [f"--allow-training-runs: {u}" for u in result.held_out.unknown]
     if json_out:
         print_json(result.to_json())
     else:
+        seeds = [r.summary.info.seed for r in result.runs]
         console.print(rows_table("prediction error", ["predictor", "n", "MAE (s)", "RMSE (s)"],
                                  [(p.name, p.n, p.mae, p.rmse) for p in result.predictors]))
+        console.print(f"{len(seeds)} evaluation run(s), seed(s) {', '.join(map(str, seeds))}: "
+                      + ("held out from every scored model's training runs" if result.held_out.clean
+                         else "[yellow]NOT held out[/]"))
+    print_warnings(warnings)  # on stderr, with --json too
 
 
 @experiment_app.command("figure7")
 @user_errors
 def figure7(
     seeds: Annotated[str, typer.Option("--seeds", help="Comma-separated seeds.")] = "1,2,3",
-    iterations: Annotated[int, typer.Option("--iterations", min=1)] = 30,
+    iterations: Annotated[int, typer.Option("--iterations", min=1, help="Learning iterations per seed (collect, abstract, learn, evaluate).")] = 30,
     switch_at: Annotated[int, typer.Option("--switch-at", min=0, help="Iterations with set-the-table before cook-pasta.")] = 15,
-    out: Annotated[Path, typer.Option("--out")] = Path("data/results/figure7"),
-    jobs: Annotated[int, typer.Option("--jobs", min=1)] = 2,
+    out: Annotated[Path, typer.Option("--out", help="Directory for figure7.csv, figure7.png, report.md and the per-seed stores.")] = Path("data/results/figure7"),
+    jobs: Annotated[int, typer.Option("--jobs", min=1, help="Processes: seeds run in parallel (with one seed, its artificial collection runs beside the natural one).")] = 2,
     artificial: Annotated[int, typer.Option("--artificial", min=1, help="Random navigation tasks per iteration.")] = 30,
     force: ForceOpt = False,
     json_out: JsonOpt = False,
@@ -281,15 +311,14 @@ def spec_validate(
 @user_errors
 def spec_show(
     file: Annotated[Path, typer.Argument(help="Experience spec file.")],
-    fmt: Annotated[str, typer.Option("--format", help="tree or mermaid")] = "tree",
+    fmt: Annotated[Literal["tree", "mermaid"], typer.Option(
+        "--format", help="tree (the automaton tree) or mermaid (a Mermaid state diagram).")] = "tree",
     json_out: JsonOpt = False,
 ) -> None:
     """Print an experience spec's automaton tree (or a Mermaid diagram)."""
     from roll_cli.cli.render import console
     from roll_cli.stages.specs import show_spec
 
-    if fmt not in ("tree", "mermaid"):
-        raise SpecError(f"--format must be tree or mermaid, got {fmt!r}")
     out = show_spec(file, "json" if json_out else fmt)
     if json_out:
         print_json(out)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import typer
 
@@ -11,6 +11,7 @@ from roll_cli.cli.common import (
     ForceOpt,
     JsonOpt,
     LockTimeoutOpt,
+    RollGroup,
     StoreOpt,
     lock_timeout,
     print_json,
@@ -23,6 +24,7 @@ model_app = typer.Typer(
     "(`roll model --automaton NAME`), then sample it (`roll model simulate FILE`).",
     invoke_without_command=True,
     no_args_is_help=False,
+    cls=RollGroup,
 )
 
 
@@ -110,8 +112,10 @@ def simulate(
     file: Annotated[Path, typer.Argument(help="Model JSON written by `roll model --out`.")],
     runs: Annotated[int, typer.Option("--runs", min=1, help="Simulated activations (and real runs with --compare).")] = 1000,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the sampler (and of the first real run).")] = 0,
-    sampler: Annotated[str, typer.Option("--sampler", help="empirical (bootstrap) or fitted (parametric).")] = "empirical",
-    chain: Annotated[str, typer.Option("--chain", help="markov (first-order transitions) or sequences (observed mode sequences).")] = "markov",
+    sampler: Annotated[Literal["empirical", "fitted"], typer.Option(
+        "--sampler", help="empirical (bootstrap) or fitted (parametric).")] = "empirical",
+    chain: Annotated[Literal["markov", "sequences"], typer.Option(
+        "--chain", help="markov (first-order transitions) or sequences (observed mode sequences).")] = "markov",
     compare: Annotated[Path | None, typer.Option("--compare", help="Run this plan file --runs times and compare.")] = None,
     plan_name: Annotated[str | None, typer.Option("--plan-name", help="Plan in the --compare file.")] = None,
     args: Annotated[str | None, typer.Option("--args", help="Plan arguments for --compare, e.g. '{n: 10}'.")] = None,

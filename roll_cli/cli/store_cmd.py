@@ -6,7 +6,7 @@ the commands so ``roll --help`` stays fast.
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import typer
 from rich.markup import escape
@@ -15,6 +15,7 @@ from roll_cli.cli.common import (
     ForceOpt,
     JsonOpt,
     LockTimeoutOpt,
+    RollGroup,
     StoreOpt,
     lock_timeout,
     print_json,
@@ -26,6 +27,7 @@ from roll_cli.core.errors import SpecError
 store_app = typer.Typer(
     help="Inspect, export, prune and migrate the experience store (SQLite file or PostgreSQL URL).",
     no_args_is_help=True,
+    cls=RollGroup,
 )
 
 
@@ -84,22 +86,36 @@ def upgrade_cmd(store: StoreOpt = None, lock_wait: LockTimeoutOpt = None, json_o
 def runs_cmd(store: StoreOpt = None, lock_wait: LockTimeoutOpt = None,
              limit: Annotated[int | None, typer.Option("--limit", "-n", help="Show only the newest N runs.")] = None,
              json_out: JsonOpt = False) -> None:
-    """List runs, newest first; cut-off runs show as incomplete."""
-    from rich.table import Table
-
+    """List runs, newest first, with the command that made each; cut-off runs show as
+    incomplete."""
     from roll_cli.stages import store_admin
 
     rows = store_admin.list_runs(store_url(store), limit=limit, lock_timeout=lock_timeout(lock_wait))
     if json_out:
         print_json([r.to_json() for r in rows])
         return
-    t = Table(title=f"runs ({len(rows)})")
-    for c in ("id", "plan", "world", "seed", "status", "started (UTC)", "ended (UTC)", "sim s", "experiences"):
-        t.add_column(c, justify="right" if c in ("id", "seed", "sim s", "experiences") else "left")
+    _console().print(runs_table(rows))
+
+
+def runs_table(rows: Any) -> Any:
+    """``roll store runs`` as a table that wraps, never cuts, at 80 columns: the start
+    time wraps after its date, long plan names fold (``roll store show`` has the end
+    time, the host and the failure)."""
+    from rich import box
+    from rich.table import Table
+
+    t = Table(title=f"runs ({len(rows)})", box=box.SIMPLE_HEAD, padding=(0, 1), collapse_padding=True,
+              pad_edge=False, caption="exp.: experiences stored with the run", caption_justify="left")
+    right = {"id", "seed", "sim s", "exp."}
+    widths = {"status": len("incomplete"), "command": len("experiment"), "started (UTC)": len("2026-12-15"),
+              "plan": 10, "world": len("kitchen")}
+    for c in ("id", "plan", "world", "seed", "command", "status", "started (UTC)", "sim s", "exp."):
+        t.add_column(c, justify="right" if c in right else "left", overflow="fold", min_width=widths.get(c))
     for r in rows:
-        t.add_row(str(r.id), r.plan, r.world, str(r.seed), _status(r.status, r.incomplete), _ts(r.wall_start),
-                  _ts(r.wall_end), f"{r.sim_time:.1f}" if r.sim_time is not None else "—", str(r.n_experiences))
-    _console().print(t)
+        t.add_row(str(r.id), escape(r.plan), escape(r.world), str(r.seed), escape(r.command or "—"),
+                  _status(r.status, r.incomplete), _ts(r.wall_start),
+                  f"{r.sim_time:.1f}" if r.sim_time is not None else "—", str(r.n_experiences))
+    return t
 
 
 @store_app.command("show")
@@ -138,27 +154,24 @@ def show_cmd(ref: Annotated[str, typer.Argument(metavar="RUN_OR_EXPERIENCE",
         t = Table(title=f"run {r.id}", show_header=False)
         t.add_column("key", style="bold")
         t.add_column("value")
+        from roll_cli.cli.render import human, tasks_tree
+
         for k, v in (("plan", r.plan), ("plan file", r.plan_file or "—"), ("world", r.world), ("seed", r.seed),
-                     ("args", r.args), ("status", _status(r.status, r.incomplete)),
+                     ("args", human(r.args)), ("command", r.command or "—"),
                      ("failure", f"{r.failure_class or ''} {r.failure_message or ''}".strip() or "—"),
+                     ("result", human(r.result)),
                      ("started (UTC)", _ts(r.wall_start)), ("ended (UTC)", _ts(r.wall_end)),
                      ("sim time", f"{r.sim_time:.2f} s" if r.sim_time is not None else "—"),
                      ("roll", r.roll_version), ("host", r.host or "—")):
             t.add_row(k, escape(str(v)))
+            if k == "command":
+                t.add_row("status", _status(r.status, r.incomplete))
         for a, n in shown.experience_counts:
             t.add_row(f"experiences {escape(a)}", str(n))
         con.print(t)
         if shown.tasks:
-            nodes: dict[int | None, Any] = {None: Tree(f"task tree of run {r.id}")}
-            for task in shown.tasks:
-                dur = f"{task.t_end - task.t_begin:.2f} s" if task.t_end is not None else "—"
-                fail = f" [red]{escape(task.failure_class)}[/]" if task.failure_class else ""
-                parent = nodes.get(task.parent_id, nodes[None])
-                nodes[task.id] = parent.add(f"[dim]{task.kind}[/] [bold]{escape(task.name)}[/]  {dur}  "
-                                            f"{_status(task.status)}{fail}")
-            if shown.tasks_omitted:
-                nodes[None].add(f"[dim]… {shown.tasks_omitted} more tasks (--limit, --all)[/]")
-            con.print(nodes[None])
+            con.print(tasks_tree(f"task tree of run {r.id}", shown.tasks, omitted=shown.tasks_omitted,
+                                 more_hint=" (--limit, --all)"))
         return
     e = shown.experience
 
@@ -185,7 +198,9 @@ def _exp_label(x: Any) -> str:
 
 def _datum_line(d: Any) -> str:
     seq = f"[{d.seq}]" if str(d.event) == "interval" else ""
-    return f"[cyan]{escape(d.name)}@{d.event}{escape(seq)}[/] t={d.t:.2f}: {escape(repr(d.value))}"
+    from roll_cli.cli.render import human
+
+    return f"[cyan]{escape(d.name)}@{d.event}{escape(seq)}[/] t={d.t:.2f}: {escape(human(d.value))}"
 
 
 def _print_experience_stream(events: Any) -> None:
@@ -217,15 +232,22 @@ def stats_cmd(store: StoreOpt = None, lock_wait: LockTimeoutOpt = None, json_out
     for k in ("runs", "runs_incomplete", "experiences", "data_values", "specs", "abstract_rows", "models",
               "evaluations"):
         t.add_row(k.replace("_", " "), str(getattr(st, k)))
-    for a, n in st.by_automaton.items():
-        t.add_row(f"  {a}", str(n))
-    _console().print(t)
+    con = _console()
+    con.print(t)
+    if st.by_automaton:
+        by = Table(title="experiences by automaton")
+        by.add_column("automaton", overflow="fold")
+        by.add_column("activations", justify="right")
+        for a, n in st.by_automaton.items():
+            by.add_row(escape(a), str(n))
+        con.print(by)
 
 
 @store_app.command("export")
 @user_errors
 def export_cmd(automaton: Annotated[str, typer.Option("--automaton", "-a", help="The automaton's path, e.g. place/grip.")],
-               fmt: Annotated[str, typer.Option("--format", "-f", help="csv, jsonl or parquet (needs pyarrow).")] = "csv",
+               fmt: Annotated[Literal["csv", "jsonl", "parquet"], typer.Option(
+                   "--format", "-f", help="csv, jsonl (one JSON object a line) or parquet (needs pyarrow).")] = "csv",
                out: Annotated[str | None, typer.Option("--out", "-o", help="Output file (default: stdout).")] = None,
                spec_hash: Annotated[str | None, typer.Option("--spec-hash", help="Spec version (default: the newest).")] = None,
                force: ForceOpt = False, store: StoreOpt = None, lock_wait: LockTimeoutOpt = None,

@@ -70,8 +70,8 @@ class OutputPolicy:
 def _same(a: Path, b: Path) -> bool:
     try:
         return os.path.samefile(a, b)
-    except OSError:  # one of them does not exist (yet): compare where they resolve to
-        return a.resolve() == b.resolve()
+    except OSError:  # one of them does not exist (yet), or is a loop: compare where they resolve to
+        return os.path.realpath(a) == os.path.realpath(b)
 
 
 def check_output(path: str | Path, policy: OutputPolicy, *, what: str = "output file") -> Path:

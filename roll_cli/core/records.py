@@ -60,13 +60,19 @@ class TaskInfo:
 
 @dataclass(frozen=True, slots=True)
 class RunInfo:
-    """Metadata of one run, published when it begins."""
+    """Metadata of one run, published when it begins.
+
+    Attributes:
+        command: The roll command that made the run (``run``, ``collect``, ``evaluate``,
+            ``experiment``), kept with the run in the store; ``None`` when unknown.
+    """
 
     plan: str
     plan_file: str | None
     world: str
     seed: int
     args: Mapping[str, Any] = field(default_factory=lambda: EMPTY)
+    command: str | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -64,6 +64,9 @@ class LearnedFunction:
         self._refused: dict[int, str] = {}
         #: The model version used by the last call (``None``: the fallback was used).
         self.last_version: int | None = None
+        #: Calls answered so far, by model version (``None``: by the fallback); one dict
+        #: update per call (see :func:`learned_calls`).
+        self.calls: dict[int | None, int] = {}
 
     def model(self) -> tuple[int, Any] | None:
         """The newest model as (version, estimator), or ``None`` if there is none.
@@ -99,6 +102,7 @@ class LearnedFunction:
     def __call__(self, ctx: Any, *args: Any) -> Any:
         p = self.problem
         found = self.model()
+        calls = self.calls
         if found is None:
             self.last_version = None
             fb = self.fallback
@@ -107,9 +111,11 @@ class LearnedFunction:
                            if p.spec.fallback else " and it has no fallback")
                 raise NoModelError(f"{p.function}(): no model of learning problem {p.name!r} has been trained "
                                    f"yet{unbound}; run roll learn")
+            calls[None] = calls.get(None, 0) + 1
             return fb.fn(ctx, *args) if fb.needs_ctx else fb.fn(*args)
         version, est = found
         self.last_version = version
+        calls[version] = calls.get(version, 0) + 1
         feats = p.conversion.features(dict(zip(p.spec.params, args, strict=True)))
         try:
             x = [feature_vector(feats, p.spec.features)]
@@ -134,6 +140,19 @@ def learned_function(problem: LearningProblem, source: ModelSource, fallback: Fu
     return Function(fn=impl, min_args=n, max_args=n, needs_ctx=True,
                     doc=f"learned: {problem.spec.function}({', '.join(problem.spec.params)}) "
                         f"[{problem.name}]")
+
+
+def learned_calls(functions: Mapping[str, Function]) -> dict[tuple[str, str, int | None], int]:
+    """The calls the learned functions among ``functions`` have answered so far, by
+    (function name, learning problem, model version; ``None``: the fallback answered).
+    Take it before and after a run: the difference is the run's (see the run stage)."""
+    out: dict[tuple[str, str, int | None], int] = {}
+    for name, f in functions.items():
+        impl = f.fn
+        if isinstance(impl, LearnedFunction):
+            for version, n in impl.calls.items():
+                out[(name, impl.problem.name, version)] = n
+    return out
 
 
 def compile_fallback(problem: LearningProblem, fallbacks: Mapping[str, Function]) -> Function | None:

@@ -174,15 +174,21 @@ class EvaluateResult:
 
 
 def _resolve_model(ref: str) -> Path:
+    """``--model``: a name (no ``/``, no suffix) is a learning spec shipped with roll
+    (``learn/NAME.yaml``); anything else is the user's spec file, as typed."""
+    from roll_cli.data import find, is_name, names
+
+    if is_name(ref):
+        found = find("specs", ref, under="learn")
+        if found is None:
+            raise SpecError(f"--model {ref!r}: no learning spec of that name ships with roll (shipped: "
+                            f"{', '.join(names('specs', 'learn'))}); give your spec's file, e.g. "
+                            f"--model specs/learn/{ref}.yaml")
+        return found
     p = Path(ref)
-    if p.suffix in (".yaml", ".yml"):
-        if not p.exists():
-            raise SpecError("no such learning spec", file=ref)
-        return p
-    cand = Path("specs/learn") / f"{ref}.yaml"
-    if cand.exists():
-        return cand
-    raise SpecError(f"--model {ref!r}: give a learning spec file, or a name with a spec at {cand}")
+    if not (p.exists() or p.is_symlink()):
+        raise SpecError("no such learning spec", file=ref)
+    return p
 
 
 def _rows(experiences: Sequence[Experience], automaton: str, run_id: int, plan: str) -> list[Any]:
@@ -225,7 +231,7 @@ def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, pl
     """Run ``plan`` ``runs`` times and score each model and baseline on its tasks.
 
     Args:
-        models: Learning spec files (or names of specs in ``specs/learn``).
+        models: Learning spec files (or names of the learning specs shipped with roll).
         plan_file: The plan to run.
         store_url: The store with the models; runs and evaluations are written to it.
         plan_name: The plan in the file (default: its first).

@@ -22,6 +22,28 @@ BUILTIN = Path(__file__).resolve().parent / "builtin"
 
 
 @dataclass(frozen=True)
+class LearnedCalls:
+    """How often a run's plans called a learned function, and which model answered.
+
+    Attributes:
+        function: The function's name in the plans, e.g. ``navigation_time``.
+        model: The learning problem (model name) behind it.
+        version: The model version that answered; ``None``: no model existed yet and the
+            programmed fallback answered.
+        calls: How many calls.
+    """
+
+    function: str
+    model: str
+    version: int | None
+    calls: int
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain data."""
+        return {"function": self.function, "model": self.model, "version": self.version, "calls": self.calls}
+
+
+@dataclass(frozen=True)
 class RunResult:
     """One executed and stored run."""
 
@@ -34,20 +56,33 @@ class RunResult:
     #: Experiences stored with the run: the automata's, and the built-in recorders'
     #: (the ``robot-path`` trace of ``roll run``, ``--record-all``).
     stored_experiences: int = 0
+    #: The stored experiences by automaton (``{"robot-path": 1}`` for a traced run).
+    stored_by_automaton: Mapping[str, int] = field(default_factory=dict)
+    #: The learned functions the run called, by model version (see :class:`LearnedCalls`).
+    learned_calls: tuple[LearnedCalls, ...] = ()
 
     def to_json(self) -> dict[str, Any]:
-        """The ``--json`` summary of ``roll run``."""
+        """The ``--json`` summary of ``roll run``: ``result`` is the plan's return value,
+        ``experiences`` counts the activations of the given experience specs' automata,
+        ``stored_by_automaton`` everything stored with the run (the ``robot-path`` trace
+        included), and ``learned_calls`` which model versions answered the learned
+        functions' calls."""
+        from roll_cli.core.values import to_plain
+
         prims = Counter(t.name for t in self.summary.tasks if t.kind is TaskKind.PRIMITIVE)
         return {
             "run_id": self.run_id,
             "plan": self.summary.info.plan,
             "status": str(self.summary.status),
+            "result": to_plain(self.summary.result),
             "sim_time": round(self.summary.sim_time, 6),
             "task_count": len(self.summary.tasks),
             "tasks_per_primitive": dict(sorted(prims.items())),
             "failure_class": self.summary.failure_class,
+            "failure_message": self.summary.failure_message,
             "experiences": len(self.experiences),
-            "stored_experiences": self.stored_experiences,
+            "stored_by_automaton": dict(sorted(self.stored_by_automaton.items())),
+            "learned_calls": [c.to_json() for c in self.learned_calls],
             "automaton_errors": list(self.automaton_errors),
         }
 
@@ -93,8 +128,12 @@ def execute(session: Session, store: Any, plan_name: str | None, args: dict[str,
             listeners: Sequence[PlanListener] = (), automata: Any = None,
             specs: Sequence[tuple[str, str, str, str]] = (),
             on_run: Callable[[RunResult], None] | None = None, store_experiences: bool = True,
-            recorders: Sequence[Any] = (), on_start: Callable[[], None] | None = None) -> list[RunResult]:
+            recorders: Sequence[Any] = (), on_start: Callable[[], None] | None = None,
+            command: str | None = None) -> list[RunResult]:
     """Run a plan once per seed, recording each run (and its experiences) in the store.
+
+    ``command`` is the roll command that makes the runs (``run``, ``collect``,
+    ``evaluate``, ``experiment``), stored with each run for ``roll store runs``.
 
     ``automata`` is the listener whose experiences the run's result reports;
     ``recorders`` are more listeners with ``reset()``/``experiences()`` (the built-in
@@ -112,6 +151,7 @@ def execute(session: Session, store: Any, plan_name: str | None, args: dict[str,
     ``finish_run`` writes the task tree, the experiences and the final status in one
     transaction, so a kill leaves earlier runs intact and the cut run incomplete.
     """
+    from roll_cli.learning.functions import learned_calls
     from roll_cli.plan import Interpreter
 
     plan = plan_name or session.library.default_plan
@@ -130,9 +170,12 @@ def execute(session: Session, store: Any, plan_name: str | None, args: dict[str,
                 r.reset()
         from roll_cli.core.records import RunInfo
 
-        info = RunInfo(plan=plan, plan_file=session.plan_file, world=session.world.name, seed=seed, args=args)
+        info = RunInfo(plan=plan, plan_file=session.plan_file, world=session.world.name, seed=seed, args=args,
+                       command=command)
         run_id = store.begin_run(info, datetime.now(UTC))
+        calls_before = learned_calls(session.functions)
         summary = interp.run(plan, args, seed=seed)
+        calls = _calls_since(calls_before, learned_calls(session.functions))
         experiences = tuple(automata.experiences()) if automata is not None else ()
         stored = merge_keys([experiences if store_experiences else (), *(r.experiences() for r in recorders)])
         errors = automaton_errors([automata, *recorders])
@@ -140,11 +183,20 @@ def execute(session: Session, store: Any, plan_name: str | None, args: dict[str,
             summary = replace(summary, listener_errors=(*summary.listener_errors, *errors))
         store.finish_run(run_id, summary, stored, spec_ids, datetime.now(UTC))
         result = RunResult(run_id=run_id, summary=summary, experiences=experiences, automaton_errors=errors,
-                           stored_experiences=len(stored))
+                           stored_experiences=len(stored), stored_by_automaton=Counter(e.automaton for e in stored),
+                           learned_calls=calls)
         results.append(result)
         if on_run is not None:
             on_run(result)
     return results
+
+
+def _calls_since(before: Mapping[tuple[str, str, int | None], int],
+                 after: Mapping[tuple[str, str, int | None], int]) -> tuple[LearnedCalls, ...]:
+    """The learned-function calls of one run: the counts after it minus those before."""
+    out = [LearnedCalls(fn, model, version, n - before.get((fn, model, version), 0))
+           for (fn, model, version), n in after.items()]
+    return tuple(sorted((c for c in out if c.calls), key=lambda c: (c.function, c.version is None, c.version or 0)))
 
 
 def automaton_errors(listeners: Sequence[Any]) -> tuple[str, ...]:
@@ -221,7 +273,7 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
             runs: int = 1, seed: int = 0, world_file: str | None = None, args: dict[str, Any] | None = None,
             listeners: Sequence[PlanListener] = (), on_run: Callable[[RunResult], None] | None = None,
             learned_specs: Sequence[str | Path] = (), lock_timeout: float | None = None,
-            on_start: Callable[[], None] | None = None) -> CollectResult:
+            on_start: Callable[[], None] | None = None, command: str = "collect") -> CollectResult:
     """``roll collect``: run a plan ``runs`` times with all automata of the specs attached.
 
     Everything that can be wrong with the input (specs, plan, world, store) is checked
@@ -240,7 +292,7 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
             automata = AutomataListener(specs, functions=session.functions, fluents=session.world) if specs else None
             results = execute(session, store, plan_name, dict(args or {}), [seed + i for i in range(runs)],
                               listeners=listeners, automata=automata, specs=spec_rows(specs), on_run=on_run,
-                              on_start=on_start)
+                              on_start=on_start, command=command)
             return CollectResult(runs=results, spec_hashes={s.name: s.content_hash for s in specs},
                                  unknown_targets=sorted(set(unknown)),
                                  automata=tuple(n.path for n in automata.nodes) if automata is not None else ())
@@ -276,7 +328,7 @@ def run(plan_file: str | Path, store_url: str, *, plan_name: str | None = None, 
                 recorders.append(ra.RecordAllListener())
                 specs.append(ra.SPEC_ROW)
             return execute(session, store, plan_name, dict(args or {}), [seed], listeners=listeners,
-                           specs=specs, recorders=recorders)[0]
+                           specs=specs, recorders=recorders, command="run")[0]
         finally:
             session.close()
 
@@ -290,6 +342,16 @@ def _sqlite_file(store_url: str) -> Path | None:
     return None
 
 
+def _missing_dirs(directory: Path) -> list[Path]:
+    """``directory`` and those of its ancestors that do not exist, deepest first."""
+    out: list[Path] = []
+    for d in (directory, *directory.parents):
+        if d.exists():
+            break
+        out.append(d)
+    return out
+
+
 @contextmanager
 def open_for_writing(store_url: str, *, lock_timeout: float | None = None) -> Iterator[Any]:
     """Open (creating if needed) the store a stage writes to.
@@ -299,12 +361,16 @@ def open_for_writing(store_url: str, *, lock_timeout: float | None = None) -> It
     experience, abstract row, model or evaluation; spec registrations do not count), it
     is removed again — unless another process has
     it open (:func:`roll_cli.store.engine.remove_if_unused`): bad input leaves nothing
-    behind, and a concurrent writer never loses its runs. An interrupt (Ctrl-C) keeps it.
+    behind, and a concurrent writer never loses its runs. The directories its creation
+    made (``data/`` of the default store) go with it, when empty. An interrupt (Ctrl-C)
+    keeps it.
     """
     from roll_cli.store import open_store
 
     path = _sqlite_file(store_url)
     existed = path is None or path.exists()
+    # directories the store's creation makes (the default store's data/): removed with it
+    made_dirs = [] if path is None else _missing_dirs(path.parent)
     store = open_store(store_url, create=True, lock_timeout=lock_timeout)
     try:
         yield store
@@ -321,7 +387,12 @@ def open_for_writing(store_url: str, *, lock_timeout: float | None = None) -> It
         if empty and path is not None:
             from roll_cli.store.engine import remove_if_unused
 
-            remove_if_unused(path)
+            if remove_if_unused(path):
+                for d in made_dirs:  # deepest first; a directory something else wrote into stays
+                    try:
+                        d.rmdir()
+                    except OSError:
+                        break
         raise
     finally:
         store.close()

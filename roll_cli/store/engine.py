@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import os
 import sqlite3
+import stat
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -187,10 +188,16 @@ def inspect_sqlite_store(path: Path, *, lock_timeout: float | None = None) -> In
             another process for longer than ``lock_timeout``, unreadable, or a SQLite
             database of another application.
     """
-    if not path.exists():
+    try:
+        st = os.stat(path)  # follows symlinks; never opens (a FIFO would block)
+    except FileNotFoundError:
         return Inspection(FileState.MISSING)
-    if path.is_dir():
+    except OSError as exc:
+        raise StoreError(f"cannot read the store file: {exc.strerror or exc}", file=str(path)) from None
+    if stat.S_ISDIR(st.st_mode):
         raise StoreError("is a directory, not a store file", file=str(path))
+    if not stat.S_ISREG(st.st_mode):
+        raise StoreError("is not a regular file (a FIFO, a device or a socket), not a store file", file=str(path))
     try:
         with path.open("rb") as fh:
             header = fh.read(100)

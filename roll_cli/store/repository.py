@@ -207,7 +207,7 @@ class ExperienceStore:
             res = conn.execute(runs.insert().values(
                 plan=info.plan, plan_file=info.plan_file, world=info.world, seed=int(info.seed),
                 args=dict(info.args), roll_version=roll_cli.__version__, wall_start=wall_start or _now(),
-                status=RunStatus.RUNNING.value, host=self._host,
+                status=RunStatus.RUNNING.value, host=self._host, command=info.command,
             ))
             return int(res.inserted_primary_key[0])
 
@@ -343,6 +343,27 @@ class ExperienceStore:
             q = (sa.select(experiences.c.automaton, sa.func.count()).where(experiences.c.run_id == int(run_id))
                  .group_by(experiences.c.automaton).order_by(experiences.c.automaton))
             return {a: int(n) for a, n in conn.execute(q)}
+
+    def runs_of_experiences(self, experience_ids: Sequence[int]) -> tuple[list[RunRow], int]:
+        """The runs these experiences were recorded in (by run id), and how many of the
+        ids are not in the store (pruned): a model's training runs, from its
+        ``trained_on``. Chunked ``IN`` queries, linear in the number of ids."""
+        wanted = sorted({int(i) for i in experience_ids})
+        found: set[int] = set()
+        run_ids: set[int] = set()
+        out: list[RunRow] = []
+        with self._read() as conn:
+            for chunk in _chunks(wanted):
+                for eid, rid in conn.execute(sa.select(experiences.c.id, experiences.c.run_id)
+                                             .where(experiences.c.id.in_(chunk))):
+                    found.add(int(eid))
+                    run_ids.add(int(rid))
+            ordered = sorted(run_ids)
+            counts = self._exp_counts(conn, ordered)
+            for chunk in _chunks(ordered):
+                out.extend(_run_row(r, counts.get(int(r.id), 0))
+                           for r in conn.execute(sa.select(runs).where(runs.c.id.in_(chunk))))
+        return sorted(out, key=lambda r: r.id), len(wanted) - len(found)
 
     @staticmethod
     def _exp_counts(conn: sa.Connection, run_ids: list[int]) -> dict[int, int]:
@@ -1074,7 +1095,8 @@ def _run_row(r: sa.Row[Any], n: int) -> RunRow:
                   args=r.args or {}, roll_version=r.roll_version, wall_start=r.wall_start, wall_end=r.wall_end,
                   sim_time=r.sim_time, ticks=r.ticks, status=RunStatus(r.status), failure_class=r.failure_class,
                   failure_message=r.failure_message, result=r.result,
-                  listener_errors=tuple(r.listener_errors or ()), host=r.host, n_experiences=n)
+                  listener_errors=tuple(r.listener_errors or ()), host=r.host, n_experiences=n,
+                  command=r.command)
 
 
 def _model_row(r: sa.Row[Any]) -> ModelRow:

@@ -36,6 +36,9 @@ class RunRow:
     listener_errors: tuple[str, ...]
     host: str | None
     n_experiences: int = 0
+    #: The roll command that made the run (run, collect, evaluate, experiment); ``None``
+    #: for runs stored before schema revision 0004.
+    command: str | None = None
 
     @property
     def complete(self) -> bool:
@@ -58,7 +61,7 @@ class RunRow:
             "complete": self.complete, "failure_class": self.failure_class,
             "failure_message": self.failure_message, "result": self.result,
             "listener_errors": list(self.listener_errors), "host": self.host,
-            "n_experiences": self.n_experiences,
+            "n_experiences": self.n_experiences, "command": self.command,
         }
 
 

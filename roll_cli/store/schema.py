@@ -34,6 +34,7 @@ runs = sa.Table(
     sa.Column("result", JSONText),
     sa.Column("listener_errors", JSONText),
     sa.Column("host", sa.String),  # 0002
+    sa.Column("command", sa.String(32)),  # 0004: run, collect, evaluate, experiment
     sqlite_autoincrement=True,
 )
 

@@ -46,7 +46,7 @@ def test_run_json_summary_and_store(tmp_path: Path) -> None:
     assert out["plan"] == "set-the-table" and out["status"] == "succeeded"
     assert out["tasks_per_primitive"]["navigate"] >= 5
     assert out["sim_time"] > 30
-    assert out["experiences"] == 0 and out["stored_experiences"] == 1  # no spec; the robot-path trace
+    assert out["experiences"] == 0 and out["stored_by_automaton"] == {"robot-path": 1}  # no spec; the path trace
     with sqlite3.connect(db) as c:
         (n_runs,) = c.execute("select count(*) from runs").fetchone()
         (n_tasks,) = c.execute("select count(*) from tasks where run_id = ?", (out["run_id"],)).fetchone()

@@ -445,15 +445,9 @@ def _option(command: str, param: str) -> str:
     raise AssertionError((command, param))
 
 
-#: Known failures outside the input-file code, left for their owners (strict: a fix
-#: turns them into XPASS, and the mark must then go).
-_KNOWN = {
-    ("store", "fifo"): "the store layer opens a FIFO given as --store and blocks (SQLite open)",
-    ("world show world", "symlink-loop"): "roll_cli/core/outputs.py resolves the inputs with Path.resolve(), "
-                                          "which raises RuntimeError on a symlink loop",
-    ("model spec", "symlink-loop"): "roll_cli/core/outputs.py resolves the inputs with Path.resolve(), "
-                                    "which raises RuntimeError on a symlink loop",
-}
+#: Known failures left for their owners (strict: a fix turns them into XPASS, and the
+#: mark must then go). None at the moment.
+_KNOWN: dict[tuple[str, str], str] = {}
 
 
 def _cases() -> list[object]:

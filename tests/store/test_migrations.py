@@ -102,3 +102,24 @@ def test_newer_store_is_refused(store_url: str) -> None:
     for upgrade in (False, True):
         with pytest.raises(StoreError, match="revision 9999, newer than this roll"):
             open_store(store_url, upgrade=upgrade)
+
+
+def test_upgrade_from_0003_keeps_runs_and_adds_their_command(store_url: str) -> None:
+    """0004 adds ``runs.command``: runs stored before keep every field and have no
+    command (``roll store runs`` shows "—"); runs stored after carry theirs."""
+    eng = _engine_at(store_url, "0001")
+    _fill_0001(eng)
+    migrate.upgrade(eng, "0003")
+    eng.dispose()
+    with open_store(store_url, upgrade=True) as s:
+        assert s.revision() == migrate.head_revision()
+        r1, r2 = s.run(1), s.run(2)
+        assert (r1.plan, r1.seed, r1.args, r1.sim_time, r1.command) == ("p", 3, {"k": 1}, 9.5, None)
+        assert r2.incomplete and r2.command is None and r1.to_json()["command"] is None
+        from dataclasses import replace
+
+        from tests.store import factory
+
+        run = s.begin_run(replace(factory.info(), command="evaluate"), datetime.now(UTC))
+        s.finish_run(run, factory.summary(), [], {})
+        assert s.run(run).command == "evaluate" and s.runs()[0].command == "evaluate"

@@ -102,7 +102,7 @@ def test_prune(store_url: str) -> None:
 @pytest.mark.parametrize("args, message", [
     (["prune"], "--older-than"),
     (["prune", "--older-than", "soon"], "not a duration"),
-    (["export", "-a", "place", "-f", "xml"], "unknown export format"),
+    (["export", "-a", "place", "-f", "xml"], "is not one of 'csv', 'jsonl', 'parquet'"),
     (["export", "-a", "nobody"], "no experiences"),
     (["show", "what:1"], "not a run or experience"),
     (["show", "run:999"], "no run 999"),
