@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from roll_cli.core.errors import SpecError
+from roll_cli.data import shipped
 from roll_cli.spec.files import Scope, inside, real_path, reference, regular_file, scope_of
 from roll_cli.spec.loader import line_of, read_yaml
 from roll_cli.spec.schemas import validate
@@ -121,7 +122,8 @@ def resolve_ref(ref: str, from_file: str | Path, kind_dir: str, *, line: int | N
     bare name ``N`` is looked up as ``N.yaml`` in ``<kind_dir>/`` beside the referencing
     file's directory (``specs/learn/x.yaml`` -> ``specs/abstract/N.yaml``), in the
     referencing file's own directory when that is a ``<kind_dir>`` directory (or has no
-    such sibling), and in ``specs/<kind_dir>/`` under the working directory.
+    such sibling), and then among the specs shipped with roll (``<kind_dir>/N.yaml`` in
+    :func:`roll_cli.data.shipped_dir`). The working directory plays no part.
 
     The file found must resolve (symlinks followed) into the scope's roots (default: the
     scope of ``from_file`` as a file the user named; see
@@ -138,7 +140,7 @@ def resolve_ref(ref: str, from_file: str | Path, kind_dir: str, *, line: int | N
     tried = [base.parent / kind_dir / f"{ref}.yaml", base / kind_dir / f"{ref}.yaml"]
     if base.name == kind_dir or not (base.parent / kind_dir).is_dir():
         tried.insert(0, base / f"{ref}.yaml")
-    tried.append(Path("specs") / kind_dir / f"{ref}.yaml")
+    tried.append(shipped("specs", f"{kind_dir}/{ref}.yaml"))  # then the specs shipped with roll
     own = real_path(from_file)
     for p in tried:
         if (p.exists() or p.is_symlink()) and real_path(p) != own:

@@ -24,7 +24,6 @@ from roll_cli.cli.common import (
     user_errors,
 )
 from roll_cli.core.enums import RunStatus
-from roll_cli.core.errors import SpecError
 
 app = typer.Typer(
     name="roll",
@@ -35,6 +34,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     rich_markup_mode="rich",
     cls=RollGroup,
+    context_settings={"help_option_names": ["-h", "--help"]},  # inherited by every command
 )
 spec_app = typer.Typer(help="Validate and show specs and plans.", no_args_is_help=True, cls=RollGroup)
 world_app = typer.Typer(help="Look at worlds.", no_args_is_help=True, cls=RollGroup)
@@ -55,11 +55,11 @@ try:
 except ImportError:  # pragma: no cover - only while the store CLI is missing
     pass
 
-WorldOpt = Annotated[str | None, typer.Option("--world", help="World layout file (default data/worlds/kitchen.yaml), or 'toy'.")]
+WorldOpt = Annotated[str | None, typer.Option("--world", help="A world shipped with roll by name (kitchen, the default; kitchen_small; toy), or a path to a world layout file.")]
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the (first) run.")]
 PlanNameOpt = Annotated[str | None, typer.Option("--plan-name", help="Plan to run (default: the file's first plan).")]
 ArgsOpt = Annotated[str | None, typer.Option("--args", help="Plan arguments as a YAML mapping, e.g. '{n: 30}'.")]
-LearnedOpt = Annotated[list[Path] | None, typer.Option("--learned", help="Learning specs whose learned functions the plans may call.")]
+LearnedOpt = Annotated[list[Path] | None, typer.Option("--learned", help="Learning specs whose learned functions the plans may call, besides those the plan file declares under 'learned:' (one providing the same function replaces the declared one).")]
 
 
 @app.command()
@@ -119,6 +119,7 @@ def collect(
     store: StoreOpt = None,
     lock_wait: LockTimeoutOpt = None,
     learned: LearnedOpt = None,
+    trace: Annotated[bool, typer.Option("--trace/--no-trace", help="Record each run's driven path (robot pose at 2 Hz) for 'roll world show --run'.")] = True,
     json_out: JsonOpt = False,
 ) -> None:
     """Run a plan N times with experience automata attached; store their experiences."""
@@ -130,7 +131,7 @@ def collect(
     plan_args = parse_args_yaml(args)
     with progress_bar("collecting", runs, enabled=not json_out, unit="run") as advance:
         result = stage.collect(spec, plan, store_url(store), plan_name=plan_name, runs=runs, seed=seed,
-                               world_file=world, args=plan_args, learned_specs=learned or (),
+                               world_file=world, args=plan_args, learned_specs=learned or (), trace=trace,
                                on_run=lambda r: advance(1, str(r.summary.status)), lock_timeout=wait,
                                on_start=lambda: advance(0))
     if json_out:
@@ -239,34 +240,38 @@ def evaluate(
 @experiment_app.command("figure7")
 @user_errors
 def figure7(
-    seeds: Annotated[str, typer.Option("--seeds", help="Comma-separated seeds.")] = "1,2,3",
+    seeds: Annotated[str, typer.Option("--seeds", help="Seeds: comma-separated seeds and ranges, e.g. 1-10 or 1,3,5-7; each runs the whole protocol on its own store.")] = "1,2,3",
     iterations: Annotated[int, typer.Option("--iterations", min=1, help="Learning iterations per seed (collect, abstract, learn, evaluate).")] = 30,
     switch_at: Annotated[int, typer.Option("--switch-at", min=0, help="Iterations with set-the-table before cook-pasta.")] = 15,
     out: Annotated[Path, typer.Option("--out", help="Directory for figure7.csv, figure7.png, report.md and the per-seed stores.")] = Path("data/results/figure7"),
     jobs: Annotated[int, typer.Option("--jobs", min=1, help="Processes: seeds run in parallel (with one seed, its artificial collection runs beside the natural one).")] = 2,
     artificial: Annotated[int, typer.Option("--artificial", min=1, help="Random navigation tasks per iteration.")] = 30,
+    world: WorldOpt = None,
+    strict: Annotated[bool, typer.Option("--strict", help="Exit 1 when a claim of the paper fails (without it the exit code is 0 whatever the claims; the report says PASS or FAIL).")] = False,
     force: ForceOpt = False,
     json_out: JsonOpt = False,
 ) -> None:
-    """Reproduce Figure 7: natural against artificial experience against the programmed function."""
+    """Reproduce Figure 7: natural against artificial experience against the programmed function.
+
+    Exit code: 0 when the protocol ran, whether or not the paper's claims hold (each is reported PASS or FAIL); with --strict, 1 when a claim fails; 2 on bad input.
+    """
     from roll_cli.cli.render import console, progress_bar
     from roll_cli.stages.experiment import figure7 as stage
+    from roll_cli.stages.experiment import parse_seeds
 
-    try:
-        seed_list = [int(s) for s in seeds.split(",") if s.strip()]
-    except ValueError:
-        raise SpecError(f"--seeds must be comma-separated integers, got {seeds!r}") from None
-    if not seed_list:
-        raise SpecError("--seeds names no seed")
-    with progress_bar(f"figure 7 ({len(seed_list)} seed(s))", iterations * len(set(seed_list)),
+    seed_list = parse_seeds(seeds)
+    with progress_bar(f"figure 7 ({len(seed_list)} seed(s))", iterations * len(seed_list),
                       enabled=not json_out) as advance:
         result = stage(seed_list, iterations=iterations, switch_at=switch_at, out=out, jobs=jobs,
-                       artificial=artificial, force=force, on_iteration=lambda s, i: advance(1, f"seed {s}, iteration {i}"))
+                       artificial=artificial, force=force, world=world, strict=strict,
+                       on_iteration=lambda s, i: advance(1, f"seed {s}, iteration {i}"))
     if json_out:
         print_json(result.to_json())
     else:
         console.print(result.table())
         console.print(f"wrote {escape(str(out))}/figure7.csv, figure7.png, report.md")
+    if strict and not result.passed:
+        raise typer.Exit(1)
 
 
 @spec_app.command("validate")
@@ -284,17 +289,11 @@ def spec_validate(
     from rich.text import Text
 
     from roll_cli.cli.render import console, err_console
-    from roll_cli.core.errors import USER_ERROR_EXIT, RollError
-    from roll_cli.stages.specs import validate_file
+    from roll_cli.core.errors import USER_ERROR_EXIT
+    from roll_cli.stages.specs import check_file
 
-    results: list[dict[str, Any]] = []
-    for f in files:
-        try:
-            results.append({"file": str(f), "kind": validate_file(f, learned or (), plan=plan, world=world),
-                            "ok": True})
-        except RollError as exc:
-            results.append({"file": str(f), "kind": None, "ok": False, "error": str(exc),
-                            "line": exc.line})
+    # the kind of a failed file too, told from its top-level key
+    results = [check_file(f, learned or (), plan=plan, world=world).to_json() for f in files]
     if json_out:
         print_json(results)
     else:
@@ -333,13 +332,13 @@ def spec_show(
 def world_show(
     out: Annotated[Path, typer.Option("--out", help="PNG file to write.")],
     world: WorldOpt = None,
-    run_id: Annotated[int | None, typer.Option("--run", help="Draw the robot's driven path of this stored run.")] = None,
+    run_id: Annotated[int | None, typer.Option("--run", help="Draw this stored run: its driven path (the robot-path trace of roll run and roll collect), or, for a run without a trace, its navigation end poses as markers.")] = None,
     force: ForceOpt = False,
     store: StoreOpt = None,
     lock_wait: LockTimeoutOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
-    """Draw a top-down map of a world (furniture, places, objects, a run's path) as PNG."""
+    """Draw a top-down map of a world (furniture, places, objects, a run's path) as PNG; --world toy draws the toy world."""
     from roll_cli.stages.specs import draw_world_map
 
     drawn = draw_world_map(world, out, run_id=run_id, store_url=store_url(store), force=force,
@@ -361,6 +360,41 @@ def _mount_behaviour() -> None:
 
 
 _mount_behaviour()
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        from roll_cli import __version__
+
+        typer.echo(f"roll {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool, typer.Option("--version", help="Print roll's version and exit.", callback=_print_version,
+                                          is_eager=True)] = False,
+) -> None:
+    # roll's own options, before any command (the app's help is Typer(help=...)).
+    pass
+
+
+@app.command()
+@user_errors
+def init(
+    directory: Annotated[Path, typer.Argument(metavar="DIR", help="The project directory (made if missing; it may hold other files).")],
+    force: ForceOpt = False,
+    json_out: JsonOpt = False,
+) -> None:
+    """Write a starter project to edit: plans/, specs/ (with abstract/ and learn/), worlds/kitchen.yaml and a README saying what to run."""
+    from roll_cli.stages.project import init_project
+
+    project = init_project(directory, force=force)
+    if json_out:
+        print_json(project.to_json())
+        return
+    typer.echo(f"wrote {len(project.files)} files to {project.root}: plans/, specs/, worlds/kitchen.yaml, README.md")
+    typer.echo(f"next: cd {project.root} and follow README.md")
 
 
 def main() -> None:

@@ -245,30 +245,38 @@ def stats_cmd(store: StoreOpt = None, lock_wait: LockTimeoutOpt = None, json_out
 
 @store_app.command("export")
 @user_errors
-def export_cmd(automaton: Annotated[str, typer.Option("--automaton", "-a", help="The automaton's path, e.g. place/grip.")],
+def export_cmd(automaton: Annotated[str | None, typer.Option("--automaton", "-a", help="The automaton's path, e.g. place/grip: one row per activation.")] = None,
+               abstraction: Annotated[str | None, typer.Option("--abstraction", help="Export this abstraction's feature rows instead of an automaton's experiences, e.g. navigation.")] = None,
                fmt: Annotated[Literal["csv", "jsonl", "parquet"], typer.Option(
-                   "--format", "-f", help="csv, jsonl (one JSON object a line) or parquet (needs pyarrow).")] = "csv",
+                   "--format", "-f", help="csv, jsonl (one JSON object a line) or parquet (typed columns; needs pyarrow).")] = "csv",
                out: Annotated[str | None, typer.Option("--out", "-o", help="Output file (default: stdout).")] = None,
-               spec_hash: Annotated[str | None, typer.Option("--spec-hash", help="Spec version (default: the newest).")] = None,
+               spec_hash: Annotated[str | None, typer.Option("--spec-hash", help="Spec version (default: the newest); with --abstraction, the abstraction's version (a prefix is enough).")] = None,
                force: ForceOpt = False, store: StoreOpt = None, lock_wait: LockTimeoutOpt = None,
                json_out: JsonOpt = False) -> None:
-    """Export one row per activation of an automaton (columns datum@event). With --out and
-    --json, the summary (file, rows, columns) is printed as JSON."""
+    """Export one row per activation of an automaton (columns datum@event), or the feature
+    rows of an abstraction. Parquet columns are typed: numbers, booleans, text, poses as
+    structs (x, y, z, yaw), timestamps; a datum null in every row is left out. With --out
+    and --json, the summary (file, rows, columns) is printed as JSON."""
     import sys
 
     from roll_cli.stages import store_admin
 
     if json_out and out is None:
         raise SpecError("--json summarises an export to a file: give --out (without it the rows go to stdout)")
+    if (automaton is None) == (abstraction is None):
+        raise SpecError("give one of --automaton/-a AUTOMATON and --abstraction NAME")
     res = store_admin.export(store_url(store), automaton, fmt, out, spec_hash=spec_hash, stdout=sys.stdout,
-                             force=force, lock_timeout=lock_timeout(lock_wait))
+                             force=force, lock_timeout=lock_timeout(lock_wait), abstraction=abstraction)
     if json_out:
-        print_json({"out": res["out"], "rows": res["rows"], "columns": list(res["columns"])})
+        print_json({"out": res["out"], "rows": res["rows"], "columns": list(res["columns"]),
+                    "null_columns": res["null_columns"]})
     elif res["out"] is not None:
         from rich.console import Console
 
+        left = (f"; left out {len(res['null_columns'])} column(s) null in every row: "
+                f"{', '.join(res['null_columns'])}") if res["null_columns"] else ""
         Console(stderr=True, highlight=False).print(f"wrote {res['rows']} rows x {len(res['columns'])} columns "
-                                                    f"to {res['out']}")
+                                                    f"to {escape(res['out'])}{escape(left)}")
 
 
 @store_app.command("prune")

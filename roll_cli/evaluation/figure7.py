@@ -155,11 +155,14 @@ def plot(rows: Sequence[Row], path: Path, *, switch_at: int | None = None) -> Pa
 
 
 def report(rows: Sequence[Row], claims: Sequence[Claim], path: Path, *, header: str = "",
-           notes: Callable[[], str] | None = None) -> Path:
-    """Write ``report.md``: the claims with their measured figures and PASS or FAIL."""
+           notes: Callable[[], str] | None = None, exit_note: str = "") -> Path:
+    """Write ``report.md``: the command (``header``), the claims with their measured
+    figures and PASS or FAIL, and what the command's exit code was (``exit_note``)."""
     lines = ["# Figure 7 reproduction", ""]
     if header:
         lines += [header, ""]
+    if exit_note:
+        lines += [exit_note, ""]
     lines += ["| # | claim | measured | result |", "|---|---|---|---|"]
     for c in claims:
         lines.append(f"| {c.number} | {c.text} | {c.measured} | {'PASS' if c.passed else 'FAIL'} |")

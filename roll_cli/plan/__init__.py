@@ -16,7 +16,7 @@ from roll_cli.plan.interpreter import (
     check_against_world,
 )
 from roll_cli.plan.listener import PlanListener
-from roll_cli.plan.parser import PlanLibrary, load_library
+from roll_cli.plan.parser import PlanLibrary, declared_learning_specs, load_library
 
 __all__ = [
     "BUILTIN_FUNCTIONS",
@@ -28,5 +28,6 @@ __all__ = [
     "PlanLibrary",
     "PlanListener",
     "check_against_world",
+    "declared_learning_specs",
     "load_library",
 ]

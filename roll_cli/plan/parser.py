@@ -38,6 +38,9 @@ class PlanLibrary:
         functions: The names of the late-bound functions (world, learned, caller's) the
             plans may call; the interpreter must supply each one.
         expressions: Every compiled expression, for checks against a concrete world.
+        learned: The learning spec files the files declare under ``learned:`` (resolved,
+            the main file's first, each once): data only -- the stages load them (see
+            :func:`declared_learning_specs`).
     """
 
     plans: Mapping[str, ast.PlanDef]
@@ -46,6 +49,7 @@ class PlanLibrary:
     primitives: Mapping[str, PrimitiveSpec]
     functions: frozenset[str]
     expressions: tuple[Compiled, ...]
+    learned: tuple[str, ...] = ()
 
     def get(self, name: str) -> ast.PlanDef:
         """The plan called ``name``.
@@ -72,16 +76,27 @@ def _err(msg: str, file: str, line: int | None) -> SpecError:
     return SpecError(msg, file=file, line=line)
 
 
-def _load_files(main: Path, scope: Scope) -> tuple[list[str], dict[str, _RawPlan], list[str]]:
+@dataclass(slots=True)
+class _Files:
+    order: list[str]
+    plans: dict[str, _RawPlan]
+    main_plans: list[str]
+    learned: list[Path]
+
+
+def _load_files(main: Path, scope: Scope) -> _Files:
     """Load the main file and its imports (depth first), validating each one.
 
-    Imports resolve (symlinks followed) into the scope's roots
+    Imports and ``learned:`` learning specs resolve (symlinks followed, relative to the
+    file that names them) into the scope's roots
     (:func:`roll_cli.spec.files.allowed_roots`) and must be regular ``.yaml`` files;
-    errors about an imported file show none of its values.
+    errors about an imported file show none of its values. Learning specs are only
+    located here, never read (the plan layer knows nothing of learning).
     """
     order: list[str] = []
     plans: dict[str, _RawPlan] = {}
     main_plans: list[str] = []
+    learned: list[Path] = []
     done: set[Path] = set()
 
     def visit(path: Path, stack: tuple[Path, ...], via: tuple[str, int | None] | None) -> None:
@@ -117,6 +132,13 @@ def _load_files(main: Path, scope: Scope) -> tuple[list[str], dict[str, _RawPlan
             plans[name] = _RawPlan(name, doc["plans"][name], file, line)
             if not stack:
                 main_plans.append(name)
+        declared: LineList = doc.get("learned", LineList())
+        for i, rel in enumerate(declared):
+            line = declared.lines[i] if i < len(declared.lines) else None
+            spec = reference(rel, scope, relative_to=path.parent, what="learned: learning spec", file=file,
+                             line=line)
+            if spec not in learned:
+                learned.append(spec)
         imports: LineList = doc.get("imports", LineList())
         for i, rel in enumerate(imports):
             line = imports.lines[i] if i < len(imports.lines) else None
@@ -124,7 +146,22 @@ def _load_files(main: Path, scope: Scope) -> tuple[list[str], dict[str, _RawPlan
             visit(target, (*stack, path), (file, line))
 
     visit(real_path(main), (), None)
-    return order, plans, main_plans
+    return _Files(order, plans, main_plans, learned)
+
+
+def declared_learning_specs(path: str | Path, *, scope: Scope | None = None) -> tuple[Path, ...]:
+    """The learning spec files a plan file and the files it imports declare under
+    ``learned:`` (resolved relative to the declaring file, symlinks followed, inside the
+    roots of :func:`roll_cli.spec.files.allowed_roots`; the main file's first, each once).
+
+    The stages load them before the library (:func:`load_library` must know the learned
+    functions' names), as if they had been given with ``--learned``.
+
+    Raises:
+        SpecError: malformed YAML, a schema violation, an import cycle, a learning spec
+            that is missing, not a ``.yaml`` file or outside the allowed directories.
+    """
+    return tuple(_load_files(Path(path), scope if scope is not None else scope_of(path)).learned)
 
 
 def _normalize(node: Any) -> None:
@@ -377,7 +414,8 @@ def load_library(path: str | Path, *, primitives: Mapping[str, PrimitiveSpec],
             unknown plan, an unknown primitive, function or variable, unknown or missing
             arguments, a call cycle that can never terminate; with file and line.
     """
-    files, raw_plans, main_plans = _load_files(Path(path), scope if scope is not None else scope_of(path))
+    loaded = _load_files(Path(path), scope if scope is not None else scope_of(path))
+    files, raw_plans, main_plans = loaded.order, loaded.plans, loaded.main_plans
     for name in raw_plans:
         if name in primitives:
             rp = raw_plans[name]
@@ -406,6 +444,7 @@ def load_library(path: str | Path, *, primitives: Mapping[str, PrimitiveSpec],
         primitives=MappingProxyType(dict(primitives)),
         functions=frozenset(n for n in functions if n in used and n not in STDLIB and n not in BUILTIN_FUNCTIONS),
         expressions=tuple(sink),
+        learned=tuple(str(p) for p in loaded.learned),
     )
 
 

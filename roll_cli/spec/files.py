@@ -26,9 +26,12 @@ from pathlib import Path
 from typing import Any
 
 from roll_cli.core.errors import SpecError
+from roll_cli.data import shipped_root
 
-#: roll's packaged data: the directory of the installed ``roll_cli`` package.
-PACKAGE_DIR = Path(__file__).resolve().parents[1]
+#: roll's packaged data (the worlds, robot, plans and specs that ship with it:
+#: ``roll_cli/data`` of the installed package, :func:`roll_cli.data.shipped_root`). The
+#: shipped files reference each other inside it, and a user's files may reference them.
+PACKAGE_DIR = shipped_root()
 #: The longest value an error message quotes (characters, the quotes included).
 QUOTE_LIMIT = 60
 
@@ -80,7 +83,7 @@ def regular_file(path: str | Path, *, what: str = "file", file: str | None = Non
         st = os.stat(p)
     except FileNotFoundError:
         dangling = os.path.islink(p)
-        raise SpecError(f"{prefix}{'is a dangling symlink' if dangling else 'no such file'}"
+        raise SpecError(f"{prefix}{'is a dangling symlink' if dangling else f'no such {what}'}"
                         if file is None else f"{subject} {'is a dangling symlink' if dangling else 'does not exist'}",
                         file=efile, line=line) from None
     except PermissionError:
@@ -174,20 +177,45 @@ class Scope:
             return False
 
 
+#: Folders of roll's project layout (``roll init``: ``plans/``, ``specs/`` with
+#: ``specs/abstract/`` and ``specs/learn/``, ``worlds/``): a file under one of them belongs
+#: to the folder that holds the nearest of them.
+PROJECT_FOLDERS = frozenset({"specs", "plans", "worlds", "abstract", "learn"})
+
+
+def project_of(named: str | Path) -> Path | None:
+    """The part of the user's project a file belongs to by roll's layout: the folder
+    holding the nearest of :data:`PROJECT_FOLDERS` above it (``proj/specs`` for
+    ``proj/specs/learn/x.yaml``, ``proj`` for ``proj/worlds/w.yaml``; ``None`` outside
+    that layout)."""
+    real = real_path(named)
+    for d in real.parents:
+        if d.name in PROJECT_FOLDERS:
+            return d.parent
+    return None
+
+
 def allowed_roots(named: str | Path, *, base: str | Path | None = None) -> tuple[Path, ...]:
     """The directories that references found in ``named`` (a file the user named on the
     command line) and, transitively, in the files it references may resolve into.
 
-    They are (a) the directory of ``named``; (b) the working directory (or ``base``, the
-    directory a relative ``named`` was found under), but only when ``named`` itself lies
-    inside it; (c) roll's packaged data, :data:`PACKAGE_DIR`. All are resolved
-    (symlinks followed).
+    They are (a) the directory of ``named``; (b) its project by roll's layout
+    (:func:`project_of`: ``proj/specs`` for ``proj/specs/learn/x.yaml``), so that
+    ``collect: ../navigation_time.yaml`` and abstraction names in ``specs/abstract/`` work
+    from any working directory; (c) roll's shipped data, :data:`PACKAGE_DIR`. All are
+    resolved (symlinks followed). The working directory plays no part (``base`` is
+    accepted for callers that found ``named`` under a directory of their own and is used
+    like (a)).
     """
     real = real_path(named)
     roots = [real.parent]
-    cwd = real_path(base if base is not None else Path.cwd())
-    if real.is_relative_to(cwd):
-        roots.append(cwd)
+    project = project_of(real)
+    if project is not None:
+        roots.append(project)
+    if base is not None:
+        b = real_path(base)
+        if real.is_relative_to(b):
+            roots.append(b)
     roots.append(PACKAGE_DIR)
     out: list[Path] = []
     for r in roots:  # drop a root inside another

@@ -28,7 +28,7 @@ from typing import Any
 from roll_cli.core.errors import LearningError, SpecError
 from roll_cli.core.records import Experience
 from roll_cli.evaluation import PredictorScore, score
-from roll_cli.stages.run import RunResult, execute, load_specs
+from roll_cli.stages.run import RunResult, execute, learned_functions_for, load_specs
 from roll_cli.stages.session import open_session
 from roll_cli.store.rows import RunRow
 
@@ -191,6 +191,26 @@ def _resolve_model(ref: str) -> Path:
     return p
 
 
+def _check_shipped_is_newest(store: Any, ref: str, problem: Any) -> None:
+    """A ``--model`` *name* means roll's shipped spec. When the store's newest model of
+    that name was trained from another version of the spec (the user's edited copy), the
+    name would silently score an older model: refused, naming both.
+
+    Raises:
+        SpecError: the newest version of the model has another code hash.
+    """
+    from roll_cli.data import is_name
+
+    if not is_name(ref):
+        return
+    versions = store.model_versions(problem.name)
+    if versions and versions[0][1].get("code_hash") != problem.code_hash:
+        raise SpecError(f"--model {ref!r} is the learning spec shipped with roll ({problem.spec.file}), but the "
+                        f"newest model {problem.name!r} in the store (v{versions[0][0]}) was trained from another "
+                        f"version of it; give the spec file it was trained from, e.g. --model specs/learn/{ref}.yaml "
+                        "(or the shipped file's path to score the shipped spec's model)")
+
+
 def _rows(experiences: Sequence[Experience], automaton: str, run_id: int, plan: str) -> list[Any]:
     """Source rows (with their child rows) of the activations of ``automaton``."""
     from roll_cli.abstraction import row_from_experience
@@ -267,6 +287,8 @@ def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, pl
     store = open_store(store_url, create=False, lock_timeout=lock_timeout)
     try:
         problems = [problem_on_store(store, _resolve_model(m)) for m in models]
+        for m, (p, _a) in zip(models, problems, strict=True):
+            _check_shipped_is_newest(store, m, p)
         loaded = [(p, a, *model_for(store, p)) for p, a in problems]
         first_problem, first_abs = problems[0]
         raw = first_abs.chain()[0]
@@ -281,7 +303,8 @@ def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, pl
         # training-set filter of the later links).
         target = first_problem.spec.target
         truth = next((link for link in first_abs.chain() if target in link.feature_names), first_abs)
-        session = open_session(plan_file, world_file=world_file)
+        session = open_session(plan_file, world_file=world_file,
+                               learned=learned_functions_for(store, (), plan_file))  # the plan's `learned:`
         try:
             specs = load_specs([collect_path], session)
             base = [(b, _baseline(b, first_problem.spec.params, session.functions)) for b in baselines]

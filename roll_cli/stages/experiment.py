@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from roll_cli.core.outputs import OutputPolicy, atomic_path
+from roll_cli.data import shipped
 from roll_cli.evaluation.figure7 import (
     ARTIFICIAL,
     NATURAL,
@@ -41,13 +42,16 @@ from roll_cli.evaluation.figure7 import (
     write_csv,
 )
 
-SPEC = Path("specs/navigation_time.yaml")
-ABSTRACTIONS = (Path("specs/abstract/navigation_natural.yaml"), Path("specs/abstract/navigation_artificial.yaml"))
-MODELS = {NATURAL: Path("specs/learn/navigation_time_natural.yaml"),
-          ARTIFICIAL: Path("specs/learn/navigation_time_artificial.yaml")}
+# The protocol's specs and plans: the ones shipped with roll (package data), wherever
+# roll runs from.
+SPEC = shipped("specs", "navigation_time.yaml")
+ABSTRACTIONS = (shipped("specs", "abstract/navigation_natural.yaml"),
+                shipped("specs", "abstract/navigation_artificial.yaml"))
+MODELS = {NATURAL: shipped("specs", "learn/navigation_time_natural.yaml"),
+          ARTIFICIAL: shipped("specs", "learn/navigation_time_artificial.yaml")}
 BASELINE = "programmed_navigation_time"
-PLANS = {"set-the-table": Path("plans/set_table.yaml"), "cook-pasta": Path("plans/cook_pasta.yaml")}
-ARTIFICIAL_PLAN = Path("plans/random_navigation.yaml")
+PLANS = {"set-the-table": shipped("plans", "set_table.yaml"), "cook-pasta": shipped("plans", "cook_pasta.yaml")}
+ARTIFICIAL_PLAN = shipped("plans", "random_navigation.yaml")
 
 
 @dataclass
@@ -59,11 +63,18 @@ class Figure7Result:
     out: Path
     wall_s: float
     seeds: list[int] = field(default_factory=list)
+    command: str = ""
+
+    @property
+    def passed(self) -> bool:
+        """Whether every claim passed (``--strict`` exits 1 when not)."""
+        return all(c.passed for c in self.claims)
 
     def to_json(self) -> dict[str, Any]:
         """Plain data for ``--json``."""
         return {
-            "out": str(self.out), "wall_s": round(self.wall_s, 1), "seeds": self.seeds,
+            "out": str(self.out), "wall_s": round(self.wall_s, 1), "seeds": self.seeds, "command": self.command,
+            "passed": self.passed,
             "claims": [{"number": c.number, "claim": c.text, "measured": c.measured, "pass": c.passed}
                        for c in self.claims],
             "rows": [asdict(r) for r in self.rows],
@@ -88,17 +99,20 @@ def plan_for(iteration: int, switch_at: int) -> str:
     return "set-the-table" if iteration <= switch_at else "cook-pasta"
 
 
-def _collect_artificial(store: str, seed: int, n: int) -> int:
+def _collect_artificial(store: str, seed: int, n: int, world: str | None = None) -> int:
     from roll_cli.stages.run import collect
 
-    res = collect([SPEC], ARTIFICIAL_PLAN, store, runs=1, seed=seed, args={"n": n})
+    res = collect([SPEC], ARTIFICIAL_PLAN, store, runs=1, seed=seed, args={"n": n}, command="experiment",
+                  trace=False, world_file=world)
     return sum(len(r.experiences) for r in res.runs)
 
 
 def run_seed(seed: int, *, iterations: int, switch_at: int, out: Path, artificial: int = 30,
-             parallel_artificial: bool = False,
+             parallel_artificial: bool = False, world: str | None = None,
              on_iteration: Callable[[int, int], None] | None = None) -> list[Row]:
-    """The whole protocol for one seed, on its own fresh store. Returns its rows."""
+    """The whole protocol for one seed, on its own fresh store, in ``world`` (a layout
+    file, a shipped world's name, ``toy``; ``None``: the default kitchen) for every
+    stage. Returns its rows."""
     from roll_cli.stages.abstract import abstract
     from roll_cli.stages.evaluate import evaluate
     from roll_cli.stages.learn import learn
@@ -116,17 +130,18 @@ def run_seed(seed: int, *, iterations: int, switch_at: int, out: Path, artificia
             plan = plan_for(i, switch_at)
             fut: Future[int] | None = None
             if pool is not None:
-                fut = pool.submit(_collect_artificial, store, base + 1000 + i, artificial)
-            collect([SPEC], PLANS[plan], store, runs=1, seed=base + i)
+                fut = pool.submit(_collect_artificial, store, base + 1000 + i, artificial, world)
+            collect([SPEC], PLANS[plan], store, runs=1, seed=base + i, command="experiment", trace=False,
+                    world_file=world)
             if fut is not None:
                 fut.result()
             else:
-                _collect_artificial(store, base + 1000 + i, artificial)
+                _collect_artificial(store, base + 1000 + i, artificial, world)
             for a in ABSTRACTIONS:
                 abstract(a, store)
             n_train = {name: learn(spec, store).n_rows for name, spec in MODELS.items()}
             ev = evaluate([str(MODELS[NATURAL]), str(MODELS[ARTIFICIAL])], PLANS[plan], store,
-                          baselines=[BASELINE], seed=base + 2000 + i,
+                          baselines=[BASELINE], seed=base + 2000 + i, command="experiment", world_file=world,
                           names={"navigation_time_natural": NATURAL, "navigation_time_artificial": ARTIFICIAL,
                                  BASELINE: PROGRAMMED},
                           evaluation_name="figure7")
@@ -179,23 +194,116 @@ def _worker(seed: int, kwargs: dict[str, Any], queue: Any) -> list[Row]:
     return run_seed(seed, on_iteration=lambda s, i: queue.put((s, i)), **kwargs)
 
 
-def figure7(seeds: Sequence[int], *, iterations: int = 30, switch_at: int = 15, out: Path = Path("data/results/figure7"),
-            jobs: int = 2, artificial: int = 30, force: bool = False,
-            on_iteration: Callable[[int, int], None] | None = None) -> Figure7Result:
+#: ``--out`` of ``roll experiment figure7`` unless given (left out of the report's command).
+DEFAULT_OUT = Path("data/results/figure7")
+#: Most seeds one ``figure7`` may run (each is the whole protocol).
+MAX_SEEDS = 1000
+#: Largest seed (the runs' seeds are derived from it: ``10000 * seed + ...``).
+MAX_SEED = 10**9
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``--seeds``: comma-separated seeds and inclusive ranges, e.g. ``1-10`` or
+    ``1,3,5-7``; each seed once, in the order given.
+
+    Raises:
+        SpecError: not such a list, a seed outside ``0..MAX_SEED``, a range that runs
+            backwards, or more than :data:`MAX_SEEDS` seeds.
+    """
+    import re
+
+    from roll_cli.core.errors import SpecError
+
+    seeds: dict[int, None] = {}
+    parts = [p.strip() for p in text.split(",")]
+    if not any(parts):
+        raise SpecError("--seeds names no seed (e.g. --seeds 1-10 or --seeds 1,3,5-7)")
+    for part in parts:
+        if not part:
+            continue
+        m = re.fullmatch(r"(\d{1,10})(?:\s*-\s*(\d{1,10}))?", part)
+        if m is None:
+            raise SpecError(f"--seeds: {part[:20]!r} is not a seed or a range of seeds "
+                            "(non-negative integers, e.g. 1-10 or 1,3,5-7)")
+        a = int(m.group(1))
+        b = int(m.group(2)) if m.group(2) is not None else a
+        if b < a:
+            raise SpecError(f"--seeds: range {part!r} runs backwards (write {b}-{a})")
+        if b > MAX_SEED:
+            raise SpecError(f"--seeds: seed {b} is larger than {MAX_SEED}")
+        if b - a + 1 + len(seeds) > MAX_SEEDS:
+            raise SpecError(f"--seeds names more than {MAX_SEEDS} seeds")
+        seeds.update(dict.fromkeys(range(a, b + 1)))
+    return list(seeds)
+
+
+def format_seeds(seeds: Sequence[int]) -> str:
+    """Seeds as ``--seeds`` takes them, with runs of three or more consecutive seeds as
+    ranges: ``[1, 2, 3, 7]`` gives ``1-3,7``."""
+    out: list[str] = []
+    i = 0
+    while i < len(seeds):
+        j = i
+        while j + 1 < len(seeds) and seeds[j + 1] == seeds[j] + 1:
+            j += 1
+        if j - i >= 2:
+            out.append(f"{seeds[i]}-{seeds[j]}")
+        else:
+            out.extend(str(s) for s in seeds[i:j + 1])
+        i = j + 1
+    return ",".join(out)
+
+
+def figure7_command(seeds: Sequence[int], *, iterations: int, switch_at: int, artificial: int, jobs: int,
+                    world: str | None = None, out: Path = DEFAULT_OUT, strict: bool = False) -> str:
+    """The ``roll experiment figure7`` command line that reproduces a run: every option
+    that changes what is computed or how it exits, ``--world`` and ``--out`` when not the
+    defaults (``--force`` and ``--json`` change neither, and are left out)."""
+    import shlex
+
+    words = ["roll", "experiment", "figure7", "--seeds", format_seeds(seeds), "--iterations", str(iterations),
+             "--switch-at", str(switch_at), "--artificial", str(artificial), "--jobs", str(jobs)]
+    if world is not None:
+        words += ["--world", world]
+    if Path(out) != DEFAULT_OUT:
+        words += ["--out", str(out)]
+    if strict:
+        words.append("--strict")
+    return shlex.join(words)
+
+
+def _check_world(world: str | None) -> None:
+    """Load ``world`` once before any work (a bad ``--world`` is exit 2, nothing written)."""
+    if world is None:
+        return
+    from roll_cli.stages.session import open_world
+
+    open_world(world).close()
+
+
+def figure7(seeds: Sequence[int], *, iterations: int = 30, switch_at: int = 15, out: Path = DEFAULT_OUT,
+            jobs: int = 2, artificial: int = 30, force: bool = False, world: str | None = None,
+            strict: bool = False, on_iteration: Callable[[int, int], None] | None = None) -> Figure7Result:
     """Run the protocol for every seed and write ``figure7.csv``, ``figure7.png`` and
     ``report.md`` to ``out``.
 
     With ``jobs`` > 1, seeds run in parallel processes; with one seed, the artificial
     collection of each iteration runs in a second process beside the natural one (two
-    collectors on one store). ``on_iteration(seed, iteration)`` is called after each
-    iteration (for progress display).
+    collectors on one store). ``world`` (a layout file, a shipped world's name or
+    ``toy``; ``None``: the default kitchen) is passed to every stage.
+    ``on_iteration(seed, iteration)`` is called after each iteration (for progress
+    display). A failed claim is reported, not raised: ``strict`` only goes into the
+    report's command (the CLI exits 1 with ``--strict`` when
+    :attr:`Figure7Result.passed` is false).
     """
     tick = on_iteration or (lambda s, i: None)
     seeds = list(dict.fromkeys(seeds))
     out = Path(out)
     check_figure7_outputs(seeds, out, force=force)
+    _check_world(world)
     t0 = time.perf_counter()
-    kwargs = {"iterations": iterations, "switch_at": switch_at, "out": out, "artificial": artificial}
+    kwargs = {"iterations": iterations, "switch_at": switch_at, "out": out, "artificial": artificial,
+              "world": world}
     rows: list[Row] = []
     total = iterations * len(seeds)
     if jobs > 1 and len(seeds) > 1:
@@ -226,8 +334,18 @@ def figure7(seeds: Sequence[int], *, iterations: int = 30, switch_at: int = 15, 
         write_csv(rows, tmp)
     with atomic_path(out / "figure7.png", policy, what="result file") as tmp:
         plot(rows, tmp, switch_at=switch_at if iterations > switch_at else None)
-    header = (f"`roll experiment figure7 --seeds {','.join(map(str, seeds))} --iterations {iterations} "
-              f"--switch-at {switch_at} --jobs {jobs}`: {wall:.0f} s wall on this machine.")
+    command = figure7_command(seeds, iterations=iterations, switch_at=switch_at, artificial=artificial, jobs=jobs,
+                              world=world, out=out, strict=strict)
+    header = f"`{command}`: {wall:.0f} s wall on this machine."
     with atomic_path(out / "report.md", policy, what="result file") as tmp:
-        report(rows, claims, tmp, header=header)
-    return Figure7Result(rows=rows, claims=claims, out=out, wall_s=wall, seeds=seeds)
+        report(rows, claims, tmp, header=header, exit_note=_exit_note(claims, strict))
+    return Figure7Result(rows=rows, claims=claims, out=out, wall_s=wall, seeds=seeds, command=command)
+
+
+def _exit_note(claims: Sequence[Claim], strict: bool) -> str:
+    failed = [c.number for c in claims if not c.passed]
+    said = f"claim(s) {', '.join(map(str, failed))} failed" if failed else "every claim passed"
+    if strict:
+        return f"Exit code: {1 if failed else 0} ({said}; with --strict a failed claim exits 1)."
+    return (f"Exit code: 0 ({said}; the claims are reported, not enforced: with --strict a failed claim "
+            "exits 1).")

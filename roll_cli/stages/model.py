@@ -16,11 +16,12 @@ from pathlib import Path
 from typing import Any
 
 from roll_cli.core.errors import LearningError, SpecError, StoreError
+from roll_cli.data import shipped_dir
 from roll_cli.expr import Function
 
 #: Where ``--compare`` looks for the spec that recorded the automaton (by content hash)
-#: when no ``--spec`` is given.
-SPEC_DIRS: tuple[str, ...] = ("specs",)
+#: when no ``--spec`` is given: the specs shipped with roll (never the working directory).
+SPEC_DIRS: tuple[str, ...] = (str(shipped_dir("specs")),)
 
 
 @dataclass
@@ -212,8 +213,8 @@ def compare(file: str | Path, plan_file: str | Path, runs: int, store_url: str, 
     """``roll model simulate --compare``: run the real plan ``runs`` times with the spec
     that recorded the automaton and compare the model's prediction with what happened.
 
-    The spec is ``spec_file``, or the file under ``specs/`` whose content hash is the
-    model's ``spec_hash``. The comparison runs are stored like any collected runs.
+    The spec is ``spec_file``, or the shipped spec whose content hash is the model's
+    ``spec_hash``. The comparison runs are stored like any collected runs.
 
     Raises:
         SpecError: no spec found, or it does not define the automaton.
@@ -227,7 +228,7 @@ def compare(file: str | Path, plan_file: str | Path, runs: int, store_url: str, 
         h = model.get("spec_hash")
         found = find_spec_by_hash(h) if h else None
         if found is None:
-            raise SpecError(f"no spec under {', '.join(SPEC_DIRS)}/ has the content hash {h} of the spec that "
+            raise SpecError(f"no spec shipped with roll has the content hash {h} of the spec that "
                             f"recorded {automaton!r}; give it with --spec FILE")
         spec_file = found
     pred = simulate(model, sim_runs, seed=seed, sampler=sampler, chain=chain)  # bad sampler or model: before any run

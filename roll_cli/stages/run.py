@@ -273,8 +273,13 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
             runs: int = 1, seed: int = 0, world_file: str | None = None, args: dict[str, Any] | None = None,
             listeners: Sequence[PlanListener] = (), on_run: Callable[[RunResult], None] | None = None,
             learned_specs: Sequence[str | Path] = (), lock_timeout: float | None = None,
-            on_start: Callable[[], None] | None = None, command: str = "collect") -> CollectResult:
+            on_start: Callable[[], None] | None = None, command: str = "collect",
+            trace: bool = True) -> CollectResult:
     """``roll collect``: run a plan ``runs`` times with all automata of the specs attached.
+
+    With ``trace`` the built-in ``robot-path`` automaton records each run's driven path
+    too, as ``roll run`` does (for ``roll world show --run``); it is stored with the run
+    and is not among the collected experiences counted in the result.
 
     Everything that can be wrong with the input (specs, plan, world, store) is checked
     before the first run, so bad input never half-writes to the store.
@@ -282,7 +287,7 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
     from roll_cli.automata import AutomataListener
 
     with open_for_writing(store_url, lock_timeout=lock_timeout) as store:
-        learned = learned_functions_for(store, learned_specs)
+        learned = learned_functions_for(store, learned_specs, plan_file)
         session = open_session(plan_file, world_file=world_file, learned=learned)
         try:
             unknown: list[str] = []
@@ -290,9 +295,10 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
             if plan_name:
                 session.library.get(plan_name)
             automata = AutomataListener(specs, functions=session.functions, fluents=session.world) if specs else None
+            recorders, trace_rows = _path_trace(session) if trace else ([], [])
             results = execute(session, store, plan_name, dict(args or {}), [seed + i for i in range(runs)],
-                              listeners=listeners, automata=automata, specs=spec_rows(specs), on_run=on_run,
-                              on_start=on_start, command=command)
+                              listeners=listeners, automata=automata, specs=[*spec_rows(specs), *trace_rows],
+                              on_run=on_run, on_start=on_start, command=command, recorders=recorders)
             return CollectResult(runs=results, spec_hashes={s.name: s.content_hash for s in specs},
                                  unknown_targets=sorted(set(unknown)),
                                  automata=tuple(n.path for n in automata.nodes) if automata is not None else ())
@@ -311,17 +317,10 @@ def run(plan_file: str | Path, store_url: str, *, plan_name: str | None = None, 
     tick (see :mod:`roll_cli.stages.record_all`).
     """
     with open_for_writing(store_url, lock_timeout=lock_timeout) as store:
-        learned = learned_functions_for(store, learned_specs)
+        learned = learned_functions_for(store, learned_specs, plan_file)
         session = open_session(plan_file, world_file=world_file, gui=gui, learned=learned)
         try:
-            recorders: list[Any] = []
-            specs: list[tuple[str, str, str, str]] = []
-            if trace:
-                from roll_cli.automata import AutomataListener
-
-                path_spec = load_specs([BUILTIN / "robot_path.yaml"], session)
-                specs += spec_rows(path_spec)
-                recorders.append(AutomataListener(path_spec, functions=session.functions, fluents=session.world))
+            recorders, specs = _path_trace(session) if trace else ([], [])
             if record_all:
                 from roll_cli.stages import record_all as ra
 
@@ -331,6 +330,15 @@ def run(plan_file: str | Path, store_url: str, *, plan_name: str | None = None, 
                            specs=specs, recorders=recorders, command="run")[0]
         finally:
             session.close()
+
+
+def _path_trace(session: Session) -> tuple[list[Any], list[tuple[str, str, str, str]]]:
+    """The recorder of the built-in ``robot-path`` automaton (the driven path, for ``roll
+    world show --run``) and its spec row, for :func:`execute`."""
+    from roll_cli.automata import AutomataListener
+
+    path_spec = load_specs([BUILTIN / "robot_path.yaml"], session)
+    return [AutomataListener(path_spec, functions=session.functions, fluents=session.world)], spec_rows(path_spec)
 
 
 def _sqlite_file(store_url: str) -> Path | None:
@@ -398,10 +406,16 @@ def open_for_writing(store_url: str, *, lock_timeout: float | None = None) -> It
         store.close()
 
 
-def learned_functions_for(store: Any, learned_specs: Sequence[str | Path]) -> dict[str, Any]:
-    """The learned functions of the given learning specs, reading models from ``store``."""
-    if not learned_specs:
+def learned_functions_for(store: Any, learned_specs: Sequence[str | Path],
+                          plan_file: str | Path | None = None) -> dict[str, Any]:
+    """The learned functions of the given learning specs and of those ``plan_file``
+    declares under ``learned:`` (:func:`roll_cli.stages.session.learning_specs_for`),
+    reading models from ``store``."""
+    from roll_cli.stages.session import learning_specs_for
+
+    specs = learning_specs_for(plan_file, learned_specs)
+    if not specs:
         return {}
     from roll_cli.stages.learn import learned_functions_on_store
 
-    return learned_functions_on_store(store, learned_specs)
+    return learned_functions_on_store(store, specs)

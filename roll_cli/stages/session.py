@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -81,6 +81,39 @@ def open_session(plan_file: str | Path, *, world_file: str | None = None, gui: b
         raise
     return Session(world=world, library=library, functions=functions, plan_file=str(plan_file),
                    learned=dict(learned or {}))
+
+
+def learning_specs_for(plan_file: str | Path | None, learned_specs: Sequence[str | Path] = ()) -> list[Path]:
+    """The learning specs whose functions a run of ``plan_file`` gets: those given with
+    ``--learned``, then those the plan files declare under ``learned:``
+    (:func:`roll_cli.plan.declared_learning_specs`) -- except a declared one that is a
+    given file, or provides the same function as one (``--learned`` overrides the plan's
+    choice, e.g. the natural model instead of the plan's navigation-time model).
+
+    Raises:
+        SpecError: a bad plan file or learning spec (missing, malformed, outside the
+            allowed directories).
+    """
+    given = [Path(f) for f in learned_specs]
+    if plan_file is None:
+        return given
+    from roll_cli.plan import declared_learning_specs
+    from roll_cli.spec.files import real_path, regular_file
+
+    regular_file(plan_file, what="plan file")
+    declared = declared_learning_specs(plan_file)
+    if not declared:
+        return given
+    from roll_cli.learning import load_learning_spec
+
+    given_files = {real_path(f) for f in given}
+    given_functions = {load_learning_spec(f).function for f in given}
+    out = list(given)
+    for f in declared:
+        if real_path(f) in given_files or load_learning_spec(f).function in given_functions:
+            continue
+        out.append(f)
+    return out
 
 
 def parse_args_yaml(text: str | None) -> dict[str, Any]:

@@ -2,13 +2,62 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from roll_cli.core.errors import SpecError, StoreError
+from roll_cli.core.errors import RollError, SpecError, StoreError
 from roll_cli.spec import detect_kind, load_yaml
+
+
+@dataclass(frozen=True, slots=True)
+class FileCheck:
+    """The result of ``roll spec validate`` for one file.
+
+    Attributes:
+        file: The file as named.
+        kind: Its kind (``plan``, ``experience``, ...), told from its top-level key --
+            also when it is invalid; ``None`` when no top-level key tells it.
+        error: What is wrong, or ``None``.
+    """
+
+    file: str
+    kind: str | None
+    error: RollError | None = None
+
+    @property
+    def ok(self) -> bool:
+        """Whether the file is valid."""
+        return self.error is None
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain data for ``--json``."""
+        out: dict[str, Any] = {"file": self.file, "kind": self.kind, "ok": self.ok}
+        if self.error is not None:
+            out.update(error=str(self.error), line=self.error.line)
+        return out
+
+
+def check_file(path: str | Path, learned: Sequence[str | Path] = (), *, plan: str | Path | None = None,
+               world: str | None = None) -> FileCheck:
+    """:func:`validate_file`, its error returned instead of raised, with the file's kind
+    (from its top-level key, read from the text when the YAML does not parse)."""
+    file = str(path)
+    try:
+        doc = load_yaml(path)
+    except RollError as exc:
+        return FileCheck(file, _kind_from_text(path), exc)
+    try:
+        kind = detect_kind(doc, file)
+    except RollError as exc:
+        return FileCheck(file, None, exc)
+    try:
+        _validate_kind(path, kind, learned, plan, world)
+    except RollError as exc:
+        return FileCheck(file, kind, exc)
+    return FileCheck(file, kind)
 
 
 def validate_file(path: str | Path, learned: Sequence[str | Path] = (), *, plan: str | Path | None = None,
@@ -17,33 +66,65 @@ def validate_file(path: str | Path, learned: Sequence[str | Path] = (), *, plan:
     expressions, references), and return its kind.
 
     Plans are checked against the default kitchen's primitives and functions, plus the
-    functions of the ``learned`` learning specs (plans may call them). Experience specs
-    get the check ``roll collect`` runs before its first run
-    (:func:`roll_cli.stages.run.check_experience_specs`), against ``world`` (default:
-    the kitchen) and the plans of ``plan``; without ``plan`` the locals of automata
-    anchored to plans are not checked (those anchored to primitives are).
+    functions of the ``learned`` learning specs and of those the plan files declare under
+    ``learned:`` (plans may call them). Experience specs get the check ``roll collect``
+    runs before its first run (:func:`roll_cli.stages.run.check_experience_specs`),
+    against ``world`` (default: the kitchen) and the plans of ``plan``; without ``plan``
+    the locals of automata anchored to plans are not checked (those anchored to
+    primitives are).
 
     Raises:
         SpecError: naming the file, the line and what is wrong.
     """
-    file = str(path)
-    doc = load_yaml(path)
-    kind = detect_kind(doc, file)
+    checked = check_file(path, learned, plan=plan, world=world)
+    if checked.error is not None:
+        raise checked.error
+    assert checked.kind is not None
+    return checked.kind
+
+
+_TOP_KEY = re.compile(r"^([A-Za-z][A-Za-z-]*)[ \t]*:", re.MULTILINE)
+
+
+def _kind_from_text(path: str | Path) -> str | None:
+    """The kind of a file whose YAML does not load, from the first top-level key (a key
+    at column 0) that names a kind; ``None`` when it cannot be read or none does. One
+    regular-expression scan: linear in the file's size."""
+    from roll_cli.spec import SCHEMA_KINDS
+    from roll_cli.spec.files import read_text
+    from roll_cli.spec.loader import MAX_FILE_BYTES
+
+    try:
+        text = read_text(path, limit=MAX_FILE_BYTES)
+    except RollError:
+        return None
+    kinds = {key: kind for kind, key in SCHEMA_KINDS.items()} | {"automaton": "experience"}
+    for m in _TOP_KEY.finditer(text):
+        if m.group(1) in kinds:
+            return kinds[m.group(1)]
+    return None
+
+
+def _validate_kind(path: str | Path, kind: str, learned: Sequence[str | Path], plan: str | Path | None,
+                   world: str | None) -> None:
+    """The checks of one kind (see :func:`validate_file`)."""
     # each kind's loader validates against its JSON Schema (with its own normalisation,
     # e.g. YAML 1.1 reads a bare `on:` key as true in with-retry) and then checks names
     if kind == "plan":
         from roll_cli.learning import load_learning_spec
         from roll_cli.plan import check_against_world, load_library
+        from roll_cli.stages.session import learning_specs_for
 
-        learned_names = [load_learning_spec(f).function for f in learned]  # files first: before the world is built
+        specs = learning_specs_for(path, learned)  # given and declared: files first, before the world is built
+        learned_names = [load_learning_spec(f).function for f in specs]
         prims, fns, fluents = _kitchen_interface()
         names = [*fns, *learned_names]
         try:
             lib = load_library(path, primitives=prims, functions=tuple(names))
         except SpecError as exc:
-            if "unknown function" in exc.message and not learned:
-                exc.message += ("; if it is a learned function, name its learning spec with "
-                                "--learned specs/learn/FILE.yaml")
+            if "unknown function" in exc.message and not specs:
+                exc.message += ("; if it is a learned function, declare its learning spec in the plan file "
+                                "(learned: [../specs/learn/FILE.yaml]) or give it with --learned")
             raise
         check_against_world(lib, functions=names, fluent_names=fluents, primitives=prims, world_name="kitchen")
     elif kind == "experience":
@@ -65,7 +146,6 @@ def validate_file(path: str | Path, learned: Sequence[str | Path] = (), *, plan:
         from roll_cli.stages.model import checked_learned_functions
 
         load_behaviour_spec(path, checked_learned_functions(learned_specs_of(path)))
-    return kind
 
 
 def _check_experience(path: str | Path, learned: Sequence[str | Path], plan: str | Path | None,
@@ -74,9 +154,9 @@ def _check_experience(path: str | Path, learned: Sequence[str | Path], plan: str
     plans of ``plan`` and ``world`` as collect would load them."""
     from roll_cli.stages.model import checked_learned_functions
     from roll_cli.stages.run import check_experience_specs
-    from roll_cli.stages.session import open_session, open_world
+    from roll_cli.stages.session import learning_specs_for, open_session, open_world
 
-    learned_fns = checked_learned_functions([Path(f) for f in learned])
+    learned_fns = checked_learned_functions(learning_specs_for(plan, learned))
     if plan is not None:
         session = open_session(plan, world_file=world, learned=learned_fns)
         try:
@@ -126,10 +206,13 @@ class WorldMap:
 
     Attributes:
         out: The PNG written.
-        world: The layout file drawn (the run's world with ``--run``).
+        world: The layout file drawn (the run's world with ``--run``), or ``toy``.
         world_name: The layout's ``world.name`` (what runs record as their world).
-        run: The run whose path is drawn, or ``None``.
-        path_points: Points of the drawn path (0 without a run).
+        run: The run drawn, or ``None``.
+        path_points: Points of the drawn driven path (the run's ``robot-path`` trace;
+            0 without a run or a trace).
+        end_poses: Navigation end poses drawn as markers, for a run without a trace
+            (they are not a driven path: no line joins them); 0 otherwise.
     """
 
     out: Path
@@ -137,41 +220,54 @@ class WorldMap:
     world_name: str
     run: int | None = None
     path_points: int = 0
+    end_poses: int = 0
+
+    @property
+    def shows(self) -> str | None:
+        """What of the run the map shows: ``driven-path``, ``navigation-end-poses``
+        (no trace was recorded), or ``None`` (no run, or nothing to show)."""
+        if self.path_points:
+            return "driven-path"
+        return "navigation-end-poses" if self.end_poses else None
 
     def to_json(self) -> dict[str, Any]:
         """Plain data for ``--json``."""
         return {"out": str(self.out), "world": self.world, "world_name": self.world_name, "run": self.run,
-                "path_points": self.path_points}
+                "shows": self.shows, "path_points": self.path_points, "end_poses": self.end_poses}
 
 
 def draw_world_map(world_file: str | None, out: str | Path, *, run_id: int | None = None,
                    store_url: str | None = None, force: bool = False,
                    lock_timeout: float | None = None) -> WorldMap:
-    """Draw a world's top-down map, with the robot's driven path of a stored run.
+    """Draw a world's top-down map (a kitchen layout, or ``toy``), with a stored run.
+
+    A run is shown by its driven path (its ``robot-path`` trace, recorded by ``roll run``
+    and ``roll collect`` unless ``--no-trace``) as a line; a run without a trace by the
+    poses its ``navigate`` tasks ended at, as numbered markers with no line between them
+    (the robot drove around the furniture, not straight between them); the legend says
+    which.
 
     With ``run_id``, the run is looked up first and its world (``runs.world``, the
     layout's ``world.name``) is drawn: ``world_file`` when given (it must be that world),
-    else the layout of that name under ``data/worlds/``. Nothing is written when the run
-    or its world cannot be found.
+    else the layout of that name under ``data/worlds/`` (or the toy world). Nothing is
+    written when the run or its world cannot be found.
 
     Raises:
         StoreError: No such run (or no readable store).
         SpecError: ``world_file`` is another world than the run's; the run's world is
-            not a layout under ``data/worlds/`` (give it with ``world_file``), is defined
-            by several files there, or is the toy world (no map).
+            not a layout under ``data/worlds/`` (give it with ``world_file``) or is
+            defined by several files there.
     """
     from roll_cli.core.outputs import atomic_path, check_output
     from roll_cli.stages.session import output_policy
-    from roll_cli.world.kitchen import load_layout
-    from roll_cli.world.kitchen.render import render_map
 
-    policy = output_policy(force, store_url, inputs=(world_file,))
+    policy = output_policy(force, store_url, inputs=(None if world_file == "toy" else world_file,))
     target = check_output(out, policy, what="map")
     if run_id is None:
-        layout = load_layout(world_file)
-        with atomic_path(target, policy.protecting(layout.file), what="map") as tmp:
-            render_map(layout, tmp)
-        return WorldMap(target, layout.file, layout.name)
+        drawing = _drawing(world_file)
+        with atomic_path(target, policy.protecting(*drawing.inputs), what="map") as tmp:
+            drawing.render(tmp, None, None)
+        return WorldMap(target, drawing.file, drawing.name)
     if store_url is None:
         raise StoreError("--run needs a store (--store or ROLL_STORE)")
     from roll_cli.store import open_store
@@ -179,28 +275,54 @@ def draw_world_map(world_file: str | None, out: str | Path, *, run_id: int | Non
     store = open_store(store_url, readonly=True, lock_timeout=lock_timeout)
     try:
         run = store.run(run_id)  # StoreError "no run N" before anything is drawn
-        layout = _run_layout(run.id, run.world, world_file)
-        path_xy = store.robot_path(run.id, "robot-path") or navigation_path(store, run.id, layout)
+        drawing = _run_drawing(run.id, run.world, world_file)
+        path_xy = store.robot_path(run.id, "robot-path")
+        ends = [] if path_xy else navigation_end_poses(store, run.id)
     finally:
         store.close()
-    with atomic_path(target, policy.protecting(layout.file), what="map") as tmp:
-        render_map(layout, tmp, path_xy=path_xy)
-    return WorldMap(target, layout.file, layout.name, run.id, len(path_xy))
+    with atomic_path(target, policy.protecting(*drawing.inputs), what="map") as tmp:
+        drawing.render(tmp, path_xy or None, ends or None)
+    return WorldMap(target, drawing.file, drawing.name, run.id, len(path_xy), len(ends))
 
 
-def _run_layout(run_id: int, world_name: str, world_file: str | None) -> Any:
-    """The layout a stored run ran in (see :func:`draw_world_map`)."""
+@dataclass(frozen=True, slots=True)
+class _Drawing:
+    """A world to draw: its file (or ``toy``), its name, the files it was read from, and
+    how to render it with a run's path or end poses."""
+
+    file: str
+    name: str
+    inputs: tuple[str, ...]
+    render: Any  # (out, path_xy, end_poses) -> Path
+
+
+def _drawing(world_file: str | None) -> _Drawing:
+    if world_file == "toy":
+        from roll_cli.world.kitchen.render import render_toy_map
+        from roll_cli.world.toy import ToyWorld
+
+        toy = ToyWorld()
+        return _Drawing("toy", toy.name, (), lambda out, p, e: render_toy_map(toy, out, p, end_poses=e))
     from roll_cli.world.kitchen import load_layout
+    from roll_cli.world.kitchen.render import render_map
+
+    layout = load_layout(world_file)
+    return _Drawing(layout.file, layout.name, (layout.file,), lambda out, p, e: render_map(layout, out, p, end_poses=e))
+
+
+def _run_drawing(run_id: int, world_name: str, world_file: str | None) -> _Drawing:
+    """The world a stored run ran in (see :func:`draw_world_map`)."""
     from roll_cli.world.kitchen.layout import WORLDS_DIR, find_world_files
 
     if world_file is not None:
-        layout = load_layout(world_file)
-        if layout.name != world_name:
-            raise SpecError(f"run {run_id} ran in world {world_name!r}, but this is world {layout.name!r}; "
-                            "omit --world to draw the run's own world", file=layout.file)
-        return layout
+        drawing = _drawing(world_file)
+        if drawing.name != world_name:
+            raise SpecError(f"run {run_id} ran in world {world_name!r}, but this is world {drawing.name!r}; "
+                            "omit --world to draw the run's own world",
+                            file=None if world_file == "toy" else drawing.file)
+        return drawing
     if world_name == "toy":
-        raise SpecError(f"run {run_id} ran in the toy world, which has no map")
+        return _drawing("toy")
     found = find_world_files(world_name)
     if not found:
         raise SpecError(f"run {run_id} ran in world {world_name!r}, which is not a layout under {WORLDS_DIR}/; "
@@ -208,18 +330,16 @@ def _run_layout(run_id: int, world_name: str, world_file: str | None) -> Any:
     if len(found) > 1:
         raise SpecError(f"run {run_id} ran in world {world_name!r}, which several files define "
                         f"({', '.join(map(str, found))}); choose one with --world")
-    return load_layout(found[0])
+    return _drawing(str(found[0]))
 
 
-def navigation_path(store: Any, run_id: int, layout: Any) -> list[tuple[float, float]]:
-    """The robot's way through a stored run that has no ``robot-path`` trace (runs of
-    ``roll collect``, or ``roll run --no-trace``): its start, then the pose each
-    ``navigate`` task ended at, in order (straight segments between them)."""
+def navigation_end_poses(store: Any, run_id: int) -> list[tuple[float, float]]:
+    """The (x, y) each ``navigate`` task of a stored run ended at, in order: what is
+    known of a run's way without a ``robot-path`` trace (not the path driven)."""
     from roll_cli.core.enums import TaskKind
     from roll_cli.expr.stdlib import as_pose
 
-    start = layout.robot.start
-    pts = [(start.x, start.y)]
+    pts: list[tuple[float, float]] = []
     for t in store.tasks(run_id):
         if t.kind is TaskKind.PRIMITIVE and t.name == "navigate" and t.result is not None:
             try:

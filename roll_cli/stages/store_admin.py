@@ -252,31 +252,46 @@ def _text_cell(v: Any) -> Any:
     return v
 
 
-def export(url: str, automaton: str, fmt: str = "csv", out: str | Path | None = None, *,
+def export(url: str, automaton: str | None, fmt: str = "csv", out: str | Path | None = None, *,
            spec_hash: str | None = None, stdout: IO[str] | None = None, force: bool = False,
-           lock_timeout: float | None = None) -> dict[str, Any]:
-    """Write the flattened experiences of an automaton as CSV, JSON lines or Parquet.
+           lock_timeout: float | None = None, abstraction: str | None = None) -> dict[str, Any]:
+    """Write the flattened experiences of an automaton, or the feature rows of an
+    abstraction, as CSV, JSON lines or Parquet.
 
-    Rows are streamed from the store (:meth:`roll_cli.store.ExperienceStore.iter_flat`),
-    so memory stays flat however large the export. A file is written by the rule of
+    Rows are streamed from the store (:meth:`roll_cli.store.ExperienceStore.iter_flat`,
+    :meth:`~roll_cli.store.ExperienceStore.iter_abstract_rows`), so memory stays flat
+    however large the export. A file is written by the rule of
     :mod:`roll_cli.core.outputs`: never over the store or its side files, never over an
     existing file without ``force``, through a temporary file renamed into place.
 
+    Parquet columns are typed (:func:`_parquet_types`): numbers ``float64``, booleans
+    ``bool``, text ``string``, poses ``struct<x, y, z, yaw>``, interval samples lists of
+    those, timestamps ``timestamp[us, UTC]``; a datum that is null in every row is left
+    out (named under ``null_columns`` in the result and in the file's metadata), and a
+    datum of mixed kinds or a structure is JSON text.
+
     Args:
         url: The store.
-        automaton: The automaton's path.
+        automaton: The automaton's path (or ``None`` with ``abstraction``).
         fmt: ``csv``, ``jsonl`` or ``parquet`` (needs pyarrow; needs ``out``).
         out: The file to write; ``None`` writes CSV/JSON lines to ``stdout``.
-        spec_hash: The spec version (default: the newest activation's).
+        spec_hash: The spec version (default: the newest activation's); with
+            ``abstraction``, the abstraction's version (its content hash or a unique
+            prefix of it; default: the version written last).
         stdout: Where to write without ``out``.
         force: Replace an existing ``out``.
+        abstraction: Export this abstraction's feature rows instead (one row per
+            stored abstract row: ``source_id``, ``seq``, ``collected_at``,
+            ``abstracted_at``, then the features).
 
     Returns:
-        ``{"rows": n, "columns": [...], "out": path or None}``.
+        ``{"rows": n, "columns": [...], "out": path or None, "null_columns": [...]}``.
     """
     from roll_cli.core.outputs import atomic_open, atomic_path, check_output
     from roll_cli.stages.session import output_policy
 
+    if (automaton is None) == (abstraction is None):
+        raise RollError("give one of --automaton/-a AUTOMATON and --abstraction NAME")
     try:
         kind = ExportFormat(fmt)
     except ValueError:
@@ -291,21 +306,164 @@ def export(url: str, automaton: str, fmt: str = "csv", out: str | Path | None = 
             raise RollError("parquet export needs --out FILE")
     policy = output_policy(force, url)
     path = check_output(out, policy, what="export file") if out is not None else None
+    dropped: list[str] = []
     with _opened(url, lock_timeout=lock_timeout) as s:
-        cols, rows = s.iter_flat(automaton, spec_hash=spec_hash)
-        first = next(rows, None)
-        if first is None:
-            raise StoreError(f"no experiences of automaton {automaton!r} in {url}")
-        stream = itertools.chain((first,), rows)
+        if abstraction is not None:
+            table = _abstraction_table(s, url, abstraction, spec_hash)
+        else:
+            assert automaton is not None
+            table = _automaton_table(s, url, automaton, spec_hash)
+        cols = table.columns
         if path is None:
-            n = _write_text(stdout or io.StringIO(), kind, cols, stream)
+            n = _write_text(stdout or io.StringIO(), kind, cols, table.rows())
         elif kind is ExportFormat.PARQUET:
+            types = table.arrow_types()
+            dropped = [c for c in cols if c not in types]
+            cols = [c for c in cols if c in types]
             with atomic_path(path, policy, checked=True) as tmp:
-                n = _write_parquet(tmp, cols, stream, _parquet_types(s, automaton, spec_hash, cols))
+                n = _write_parquet(tmp, table.columns, table.rows(), types, dropped)
         else:
             with atomic_open(path, policy, newline="", checked=True) as fh:
-                n = _write_text(fh, kind, cols, stream)
-    return {"rows": n, "columns": cols, "out": str(path) if path is not None else None}
+                n = _write_text(fh, kind, cols, table.rows())
+    return {"rows": n, "columns": list(cols), "out": str(path) if path is not None else None,
+            "null_columns": dropped}
+
+
+@dataclass(slots=True)
+class _Table:
+    """Rows to export: their columns, a way to read them (again), and the Arrow type of
+    each column (a column that is null in every row has none: it is left out)."""
+
+    columns: list[str]
+    rows: Any  # () -> Iterator[Sequence[Any]]
+    arrow_types: Any  # () -> dict[str, pa.DataType]
+
+
+def _automaton_table(s: Any, url: str, automaton: str, spec_hash: str | None) -> _Table:
+    cols, rows = s.iter_flat(automaton, spec_hash=spec_hash)
+    first = next(rows, None)
+    if first is None:
+        raise StoreError(f"no experiences of automaton {automaton!r} in {url}")
+    stream = itertools.chain((first,), rows)
+    return _Table(list(cols), lambda: stream, lambda: _parquet_types(s, automaton, spec_hash, cols))
+
+
+#: The leading columns of an abstraction's export.
+ABSTRACT_META = ("source_id", "seq", "collected_at", "abstracted_at")
+
+
+def _abstraction_table(s: Any, url: str, name: str, version: str | None) -> _Table:
+    """An abstraction version's stored rows. The feature columns and their kinds are
+    found by a first streamed pass over the rows; a second pass writes them."""
+    versions = s.abstraction_hashes(name)
+    if not versions:
+        known = ", ".join(s.abstraction_names()) or "none"
+        raise StoreError(f"no rows of abstraction {name!r} in {url} (abstractions with rows: {known}; "
+                         "run roll abstract first)")
+    if version is None:
+        content_hash = versions[0][0]
+    else:
+        hits = [h for h, _n in versions if h.startswith(version)]
+        if len(hits) != 1:
+            listed = ", ".join(h[:12] for h, _n in versions)
+            raise StoreError(f"abstraction {name!r} has {'no' if not hits else 'more than one'} version "
+                             f"{version!r} (its versions: {listed})")
+        content_hash = hits[0]
+    kinds: dict[str, set[str]] = {}
+    for _src, _seq, feats, _at in s.iter_abstract_rows(name, content_hash):
+        for k, v in feats.items():
+            if k != _COLLECTED_KEY:
+                kinds.setdefault(k, set()).add(_feature_kind(v))
+    features = list(kinds)
+    columns = [*ABSTRACT_META, *features]
+
+    def rows() -> Iterator[tuple[Any, ...]]:
+        for src, seq, feats, at in s.iter_abstract_rows(name, content_hash):
+            collected = _timestamp(feats.get(_COLLECTED_KEY)) or at
+            yield (src, seq, collected, at, *(_feature_value(feats.get(f)) for f in features))
+
+    def types() -> dict[str, Any]:
+        import pyarrow as pa
+
+        out: dict[str, Any] = {"source_id": pa.int64(), "seq": pa.int64(),
+                               "collected_at": pa.timestamp("us", tz="UTC"),
+                               "abstracted_at": pa.timestamp("us", tz="UTC")}
+        for f in features:
+            t = _arrow_type(kinds[f])
+            if t is not None:
+                out[f] = t
+        return out
+
+    return _Table(columns, rows, types)
+
+
+#: The key of a source row's collection time in stored abstract features
+#: (:data:`roll_cli.stages.abstract.COLLECTED_KEY`).
+_COLLECTED_KEY = "@collected_at"
+
+
+def _timestamp(v: Any) -> datetime | None:
+    if isinstance(v, str):
+        try:
+            return datetime.fromisoformat(v)
+        except ValueError:
+            return None
+    return None
+
+
+def _feature_kind(v: Any) -> str:
+    """The stored value kind (:class:`roll_cli.core.values.ValueKind`) of an abstract
+    feature's JSON value; ``int`` for integral numbers (kept ``int64`` when all are)."""
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "bool"
+    if isinstance(v, int):
+        return "int" if -(2**63) <= v < 2**63 else "json"
+    if isinstance(v, float):
+        return "num"
+    if isinstance(v, str):
+        return "str"
+    if isinstance(v, dict) and set(v) <= {"x", "y", "z", "yaw"} and {"x", "y"} <= set(v) and all(
+            isinstance(c, int | float) and not isinstance(c, bool) for c in v.values()):
+        return "pose"
+    return "json"
+
+
+def _feature_value(v: Any) -> Any:
+    if isinstance(v, dict) and _feature_kind(v) == "pose":
+        return Pose(float(v["x"]), float(v["y"]), float(v.get("z", 0.0)), float(v.get("yaw", 0.0)))
+    return v
+
+
+def _pose_type() -> Any:
+    import pyarrow as pa
+
+    return pa.struct([("x", pa.float64()), ("y", pa.float64()), ("z", pa.float64()), ("yaw", pa.float64())])
+
+
+def _arrow_type(kinds: set[str], *, interval: bool = False) -> Any:
+    """The Arrow type of a column whose values have these stored kinds: ``None`` when
+    every value is null (the column is left out), JSON text when kinds are mixed or a
+    structure; interval samples are a list of the samples' type."""
+    import pyarrow as pa
+
+    ks = set(kinds) - {"null"}
+    if not ks:
+        return None
+    if ks <= {"int"}:
+        elem: Any = pa.int64()
+    elif ks <= {"num", "int"}:
+        elem = pa.float64()
+    elif ks == {"bool"}:
+        elem = pa.bool_()
+    elif ks == {"str"}:
+        elem = pa.string()
+    elif ks == {"pose"}:
+        elem = _pose_type()
+    else:
+        return pa.string()  # JSON text
+    return pa.list_(elem) if interval else elem
 
 
 def _write_text(buf: IO[str], kind: ExportFormat, cols: Sequence[str], rows: Iterable[Sequence[Any]]) -> int:
@@ -331,7 +489,8 @@ PARQUET_GROUP = 2000
 def _parquet_types(store: Any, automaton: str, spec_hash: str | None, cols: Sequence[str]) -> dict[str, Any]:
     """A fixed Arrow type per column, so that row groups written one at a time agree:
     the metadata columns by their meaning, a datum column by the kinds of its stored
-    values (numbers as float64, booleans as bool, anything else as JSON text)."""
+    values (:func:`_arrow_type`). A datum column that is null in every row has no type
+    (it is left out)."""
     import pyarrow as pa
 
     meta = {"id": pa.int64(), "run_id": pa.int64(), "parent_id": pa.int64(), "occurrence": pa.int64(),
@@ -344,34 +503,55 @@ def _parquet_types(store: Any, automaton: str, spec_hash: str | None, cols: Sequ
         if c in meta:
             out[c] = meta[c]
             continue
-        ks = kinds.get(c, set())
-        if c.endswith("@interval") or not ks or not ks <= {"num", "bool", "null"}:
-            out[c] = pa.string()
-        elif ks <= {"bool", "null"}:
-            out[c] = pa.bool_()
-        else:
-            out[c] = pa.float64()
+        t = _arrow_type(kinds.get(c, set()), interval=c.endswith("@interval"))
+        if t is not None:
+            out[c] = t
     return out
 
 
-def _write_parquet(path: Path, cols: Sequence[str], rows: Iterable[Sequence[Any]], types: dict[str, Any]) -> int:
+def _write_parquet(path: Path, cols: Sequence[str], rows: Iterable[Sequence[Any]], types: dict[str, Any],
+                   dropped: Sequence[str] = ()) -> int:
+    """Write ``rows`` (tuples over ``cols``) to a Parquet file with the columns of
+    ``types`` (the others are left out), one row group per :data:`PARQUET_GROUP` rows."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    schema = pa.schema([(c, types[c]) for c in cols])
-    text = {c for c in cols if types[c] == pa.string()}
+    kept = [(i, c) for i, c in enumerate(cols) if c in types]
+    schema = pa.schema([(c, types[c]) for _i, c in kept],
+                       metadata={"roll.null_columns": strict_json(list(dropped))})
+    convert = {c: _converter(types[c]) for _i, c in kept}
     n = 0
     with pq.ParquetWriter(path, schema) as writer:
         for group in _batched(rows, PARQUET_GROUP):
             arrays = []
-            for i, c in enumerate(cols):
-                vals = [r[i] for r in group]
-                if c in text:
-                    vals = [None if v is None else (v if isinstance(v, str) else _parquet_text(v)) for v in vals]
+            for i, c in kept:
+                conv = convert[c]
+                vals = [r[i] for r in group] if conv is None else [None if r[i] is None else conv(r[i]) for r in group]
                 arrays.append(pa.array(vals, type=types[c]))
             writer.write_table(pa.Table.from_arrays(arrays, schema=schema))
             n += len(group)
     return n
+
+
+def _converter(t: Any) -> Any:
+    """How a stored value becomes a value of Arrow type ``t`` (``None``: as it is)."""
+    import pyarrow as pa
+
+    if pa.types.is_string(t):
+        return lambda v: v if isinstance(v, str) else _parquet_text(v)
+    if pa.types.is_struct(t):
+        return _pose_dict
+    if pa.types.is_list(t):
+        inner = _converter(t.value_type)
+        if inner is None:
+            return list
+        return lambda vs: [None if v is None else inner(v) for v in vs]
+    return None
+
+
+def _pose_dict(v: Any) -> dict[str, float]:
+    p = v if isinstance(v, Pose) else Pose(**v)
+    return {"x": p.x, "y": p.y, "z": p.z, "yaw": p.yaw}
 
 
 def _batched(rows: Iterable[Sequence[Any]], n: int) -> Iterator[list[Sequence[Any]]]:

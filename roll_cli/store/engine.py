@@ -154,6 +154,11 @@ def parse_target(url_or_path: str) -> Target:
         path = Path(db).expanduser().resolve()
         return Target(url.set(database=str(path)), path)
     if backend == "postgresql":
+        import importlib.util
+
+        if importlib.util.find_spec("psycopg") is None:  # an optional dependency (the postgres extra)
+            raise StoreError("a PostgreSQL store needs psycopg, which is not installed: "
+                             "pip install 'roll-cli[postgres]'")
         if url.drivername != "postgresql+psycopg":
             url = url.set(drivername="postgresql+psycopg")
         return Target(url, None)

@@ -27,7 +27,7 @@ from roll_cli.core.enums import DataEvent, RunStatus, TaskKind, TaskStatus
 from roll_cli.core.errors import StoreError
 from roll_cli.core.geometry import Pose
 from roll_cli.core.records import Datum, Experience, RunInfo, RunSummary, TaskRecord
-from roll_cli.core.values import ValueKind, decode_value, encode_value
+from roll_cli.core.values import ValueKind, decode_value, encode_value, strict_json
 from roll_cli.store import migrate
 from roll_cli.store.engine import (
     WRITE_OPTION,
@@ -602,17 +602,21 @@ class ExperienceStore:
         return [*FLAT_META, *names], self._flat_rows(where, keys, batch)
 
     def datum_kinds(self, automaton: str, spec_hash: str | None = None) -> dict[str, set[str]]:
-        """The stored value kinds of each ``datum@event`` column of :meth:`flatten`."""
+        """The stored value kinds of each ``datum@event`` column of :meth:`flatten`; a
+        non-finite number (stored as JSON text, ``"nan"``) counts as ``num``."""
+        nonfinite = [strict_json(float(x)) for x in ("inf", "-inf", "nan")]
         with self._read() as conn:
             spec_ids = self._spec_filter(conn, automaton, spec_hash)
             if not spec_ids:
                 return {}
-            q = (sa.select(data_values.c.name, data_values.c.event, data_values.c.kind).distinct()
+            tagged = sa.and_(data_values.c.kind == ValueKind.JSON.value, data_values.c.text.in_(nonfinite))
+            q = (sa.select(data_values.c.name, data_values.c.event, data_values.c.kind,
+                           sa.case((tagged, 1), else_=0).label("nonfinite")).distinct()
                  .select_from(data_values.join(experiences, data_values.c.experience_id == experiences.c.id))
                  .where(*self._where(spec_ids, automaton, None, None)))
             out: dict[str, set[str]] = defaultdict(set)
-            for name, event, kind in conn.execute(q):
-                out[f"{name}@{event}"].add(str(kind))
+            for name, event, kind, nf in conn.execute(q):
+                out[f"{name}@{event}"].add(_NUM if nf else str(kind))
             return dict(out)
 
     @staticmethod
@@ -805,6 +809,41 @@ class ExperienceStore:
                 abstract_rows.c.abstraction == abstraction, abstract_rows.c.content_hash == content_hash)).scalar()
         got = [int(x) for x in (a, b) if x is not None]
         return max(got) if got else None
+
+    def abstraction_hashes(self, abstraction: str) -> list[tuple[str, int]]:
+        """The versions an abstraction has stored rows of: (content hash, rows), newest
+        (last written) first."""
+        with self._read() as conn:
+            q = (sa.select(abstract_rows.c.content_hash, sa.func.count(), sa.func.max(abstract_rows.c.id).label("last"))
+                 .where(abstract_rows.c.abstraction == abstraction).group_by(abstract_rows.c.content_hash)
+                 .order_by(sa.desc("last")))
+            return [(str(h), int(n)) for h, n, _ in conn.execute(q)]
+
+    def abstraction_names(self) -> list[str]:
+        """The abstractions that have stored rows, by name."""
+        with self._read() as conn:
+            q = sa.select(abstract_rows.c.abstraction).distinct().order_by(abstract_rows.c.abstraction)
+            return [str(n) for n in conn.execute(q).scalars()]
+
+    def iter_abstract_rows(self, abstraction: str, content_hash: str,
+                           batch: int = FLAT_BATCH) -> Iterator[tuple[int, int, dict[str, Any], datetime]]:
+        """The stored rows of an abstraction version as (source id, seq, features, time
+        written), by source id and seq, read ``batch`` rows at a time (each batch in its
+        own read transaction: memory stays flat however many rows there are)."""
+        last: tuple[int, int] | None = None
+        while True:
+            with self._read() as conn:
+                q = (sa.select(abstract_rows.c.source_id, abstract_rows.c.seq, abstract_rows.c.features,
+                               abstract_rows.c.collected_at)
+                     .where(abstract_rows.c.abstraction == abstraction, abstract_rows.c.content_hash == content_hash))
+                if last is not None:
+                    q = q.where(sa.tuple_(abstract_rows.c.source_id, abstract_rows.c.seq) > sa.tuple_(*last))
+                got = conn.execute(q.order_by(abstract_rows.c.source_id, abstract_rows.c.seq).limit(int(batch))).all()
+            if not got:
+                return
+            for s, q_seq, f, c in got:
+                yield int(s), int(q_seq), f, c
+            last = (int(got[-1][0]), int(got[-1][1]))
 
     # -- models -----------------------------------------------------------------------
 

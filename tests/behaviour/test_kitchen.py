@@ -118,16 +118,15 @@ def test_navigation_phha_is_calibrated_on_fresh_runs(nav_store: str, tmp_path: P
     assert cal["predicted"]["mean"] != cal["observed"]["mean"]
 
 
-def test_compare_needs_the_spec(nav_store: str, tmp_path: Path) -> None:
+def test_compare_finds_the_shipped_spec_from_any_directory(nav_store: str, tmp_path: Path,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """The model's spec is found by name among roll's shipped specs, whatever the working
+    directory (issue 13: nothing depends on it but the paths a user types)."""
     model_file = tmp_path / "navigation.json"
     learn_model("navigation", nav_store, out=model_file)
-    cwd = os.getcwd()
-    os.chdir(tmp_path)  # no specs/ here
-    try:
-        with pytest.raises(SpecError, match="give it with --spec"):
-            compare(model_file, ROOT / "plans" / "random_navigation.yaml", 1, nav_store)
-    finally:
-        os.chdir(cwd)
+    monkeypatch.chdir(tmp_path)  # no specs/ here
+    res = compare(model_file, ROOT / "plans" / "random_navigation.yaml", 1, str(tmp_path / "cmp.db"), args={"n": 3})
+    assert res["observed"]["n"] == 3 and res["spec_hash_matches"] is True
 
 
 #: The hierarchical `place` PHHA (3 cook-pasta runs, 9 activations): predicted mean

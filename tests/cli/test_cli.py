@@ -125,16 +125,24 @@ def test_unknown_fluent_in_spec_exits_2_with_line(tmp_path: Path) -> None:
     assert f"{spec}:5" in res.output and "no-such-fluent" in res.output
 
 
-def test_spec_validate_all_shipped_files() -> None:
+def test_spec_validate_all_shipped_files(tmp_path: Path) -> None:
     files = sorted(str(p.relative_to(ROOT)) for pattern in ("specs/*.yaml", "specs/abstract/*.yaml",
                                                             "specs/learn/*.yaml", "plans/*.yaml", "data/worlds/*.yaml")
                    for p in ROOT.glob(pattern))
     assert len(files) >= 15
     res = runner.invoke(app, ["spec", "validate", *files, "--learned", "specs/learn/navigation_time.yaml"])
     assert res.exit_code == 0, res.output
-    # without the learning spec, the plan that calls the learned function names an unknown function
+    # the plan that calls the learned function declares its learning spec (learned:)
     res = runner.invoke(app, ["spec", "validate", "plans/timed_tour.yaml"])
+    assert res.exit_code == 0, res.output
+    # a plan that does not declare it names an unknown function, and how to declare it
+    undeclared = tmp_path / "tour.yaml"
+    undeclared.write_text((ROOT / "plans/timed_tour.yaml").read_text()
+                          .replace("learned: [../specs/learn/navigation_time.yaml]\n", "")
+                          .replace("imports: [library.yaml]", f"imports: [{ROOT / 'plans/library.yaml'}]"))
+    res = runner.invoke(app, ["spec", "validate", str(undeclared)])
     assert res.exit_code == 2 and "navigation_time" in res.output and "--learned" in res.output
+    assert "learned:" in res.output
 
 
 def test_spec_validate_checks_a_plans_fluents_and_primitives(tmp_path: Path) -> None:

@@ -201,18 +201,27 @@ def test_shipped_specs_and_worlds_still_resolve_from_the_checkout(monkeypatch: p
 
 
 def test_allowed_roots_is_the_rule(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The named file's directory, its project by roll's layout, the package: never the cwd."""
     from roll_cli.spec.files import PACKAGE_DIR, allowed_roots
 
     (tmp_path / "a" / "b").mkdir(parents=True)
     named = tmp_path / "a" / "b" / "x.yaml"
     named.write_text("x: 1")
     monkeypatch.chdir(tmp_path / "a")
-    assert allowed_roots(named) == ((tmp_path / "a").resolve(), PACKAGE_DIR)  # the cwd holds the file's dir
+    assert allowed_roots(named) == ((tmp_path / "a" / "b").resolve(), PACKAGE_DIR)  # the cwd plays no part
     monkeypatch.chdir(ROOT)
-    assert allowed_roots(named) == ((tmp_path / "a" / "b").resolve(), PACKAGE_DIR)  # not inside the cwd
+    assert allowed_roots(named) == ((tmp_path / "a" / "b").resolve(), PACKAGE_DIR)
     link = tmp_path / "link.yaml"
     link.symlink_to(named)
     assert allowed_roots(link)[0] == (tmp_path / "a" / "b").resolve()  # the named file's symlinks followed
+    spec = tmp_path / "proj" / "specs" / "learn" / "y.yaml"
+    spec.parent.mkdir(parents=True)
+    spec.write_text("x: 1")
+    assert allowed_roots(spec) == ((tmp_path / "proj" / "specs").resolve(), PACKAGE_DIR)  # the project's specs
+    world = tmp_path / "proj" / "worlds" / "w.yaml"
+    world.parent.mkdir(parents=True)
+    world.write_text("x: 1")
+    assert allowed_roots(world) == ((tmp_path / "proj").resolve(), PACKAGE_DIR)
 
 
 # -- item 3: alias bombs ------------------------------------------------------------------
@@ -313,12 +322,14 @@ PATH_PARAMS: dict[str, str] = {
     "model spec": "in", "model out": "out", "model store": "store",
     "model simulate file": "in", "model simulate compare": "in", "model simulate world": "in",
     "model simulate spec": "in", "model simulate store": "store",
+    "init directory": "outdir",
 }
 #: Parameters that take no path (names of plans and automata, numbers, flags, text).
 NOT_PATHS = {"plan_name", "args", "seed", "gui", "record_all", "trace", "json_out", "runs", "lock_wait",
              "fit_budget", "baseline", "min_count", "alpha", "correction", "force", "fmt", "run_id", "seeds",
              "iterations", "switch_at", "jobs", "artificial", "limit", "ref", "show_all", "automaton",
-             "spec_hash", "older_than", "keep_last", "sampler", "chain", "sim_runs"}
+             "spec_hash", "older_than", "keep_last", "sampler", "chain", "sim_runs", "allow_training_runs",
+             "strict", "abstraction", "version"}
 NAME_NOT_PATH = {"agenda plan", "model plan"}  # a plan's name (model: name or file, matched, never read)
 
 
@@ -432,6 +443,7 @@ def _base_args(command: str, f: dict[str, Path]) -> dict[str, list[str]]:
         "store prune": {"--keep-last": ["1000"], "--store": [db]},
         "model": {"--automaton": ["navigation"], "--store": [db], "--out": [str(f["root"] / "m2.json")]},
         "model simulate": {"": [str(f["model"])], "--runs": ["10"]},
+        "init": {"": [str(f["root"] / "proj")]},
     }[command]
 
 
@@ -475,6 +487,8 @@ def test_every_path_option_refuses_a_path_of_the_wrong_kind(command: str, param:
                      "--store": [str(f["db"])], "--runs": ["1"], "--simulations": ["100"]})
     if command == "spec validate" and param == "learned":
         args[""] = [str(f["plan"])]
+    if command == "world show" and param == "store":
+        args["--run"] = ["1"]  # without --run, world show reads no store
     bad = _bad_path(kind, tmp_path)
     args[opt] = [str(bad)]
     argv = command.split()
@@ -514,3 +528,51 @@ def test_unreadable_file_as_another_user(tmp_path: Path) -> None:
     assert res.returncode == 2, (res.returncode, res.stdout, res.stderr)
     lines = [ln for ln in (res.stdout + res.stderr).splitlines() if ln.startswith("error:")]
     assert len(lines) == 1 and str(f) in lines[0] and "permission denied" in lines[0].lower(), res.stderr
+
+
+# -- fuzzing: symlinks among generated files ------------------------------------------------
+
+SECRET = "-----BEGIN OPENSSH PRIVATE KEY----- s3cr3t-material"
+
+
+@pytest.mark.timeout(300)
+@settings(max_examples=30, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(st.data())
+def test_symlinks_among_generated_plan_files(tmp_path_factory: pytest.TempPathFactory, data: st.DataObject) -> None:
+    """A tree of plan files importing each other, some through symlinks: to each other, to
+    themselves (loops), to a directory, to a secret outside the project, or dangling.
+    ``spec validate`` and ``run`` of the root either succeed or exit 2 with one line, in
+    under a second each, never showing a byte of the secret."""
+    root = tmp_path_factory.mktemp("links")
+    proj = root / "proj"
+    proj.mkdir()
+    (root / "secret.yaml").write_text(f"key: {SECRET}\n")
+    n = data.draw(st.integers(2, 5), label="files")
+    names = [f"p{i}.yaml" for i in range(n)]
+    for i, name in enumerate(names):
+        imports = data.draw(st.lists(st.sampled_from([*names, "link0.yaml", "link1.yaml", "secret.yaml",
+                                                      "../secret.yaml"]), max_size=3, unique=True),
+                            label=f"imports of {name}")
+        body = (f"imports: [{', '.join(imports)}]\n" if imports else "") + (
+            f"plans:\n  main{i}:\n    body:\n      - wait: 1\n")
+        (proj / name).write_text(body)
+    for j in range(2):
+        target = data.draw(st.sampled_from(["p0.yaml", f"link{1 - j}.yaml", f"link{j}.yaml", "../secret.yaml",
+                                            "nowhere.yaml", "."]), label=f"link{j}")
+        (proj / f"link{j}.yaml").symlink_to(target)
+    if data.draw(st.booleans(), label="secret linked in"):
+        (proj / "secret.yaml").symlink_to(root / "secret.yaml")
+    for args in (["spec", "validate", str(proj / "p0.yaml")],
+                 ["run", str(proj / "p0.yaml"), "--world", "toy", "--plan-name", "main0", "--store",
+                  str(root / "s.db"), "--no-trace"]):
+        t0 = time.perf_counter()
+        out = invoke(args)
+        took = time.perf_counter() - t0
+        assert out.exit_code in (0, 2), (args, out.output)
+        if out.exit_code == 2:
+            assert_user_error(out)
+        assert "s3cr3t" not in out.output and "BEGIN" not in out.output, out.output
+        assert took < (1.0 if out.exit_code == 2 else 20.0), (args, took)  # a refusal is quick
+        if out.exit_code == 2:
+            break  # what validate refuses, run refuses too (checked by test_validate_equals_collect)

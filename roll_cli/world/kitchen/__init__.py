@@ -15,8 +15,8 @@ def load_world(path: str | Path | None = None, *, gui: bool = False) -> KitchenW
     """Load a world layout file and build its pybullet simulation.
 
     Args:
-        path: The world YAML (None: :data:`DEFAULT_WORLD`, relative to the current
-            directory, then to the repository root).
+        path: The world YAML, or the name of a shipped world (None: :data:`DEFAULT_WORLD`,
+            the shipped kitchen).
         gui: Open the pybullet GUI; headless DIRECT mode otherwise.
 
     Raises:

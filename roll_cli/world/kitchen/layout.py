@@ -9,14 +9,14 @@ from typing import Any
 
 from roll_cli.core.errors import SpecError
 from roll_cli.core.geometry import Pose
+from roll_cli.data import default_world, find, find_world, is_name, shipped_dir
+from roll_cli.data import names as shipped_names
 from roll_cli.spec.files import Scope, quote, read_bytes, reference, scope_of
 from roll_cli.spec.loader import line_of, load_yaml
 from roll_cli.spec.schemas import validate
 
-#: The repository root (for resolving data/ paths when not run from it).
-REPO_ROOT = Path(__file__).resolve().parents[3]
-#: The default world file, relative to the current directory or the repository root.
-DEFAULT_WORLD = Path("data/worlds/kitchen.yaml")
+#: The default world file: the kitchen shipped with roll (package data).
+DEFAULT_WORLD = default_world()
 
 
 @dataclass(frozen=True, slots=True)
@@ -204,19 +204,45 @@ def _pick(d: Any, keys: tuple[str, ...]) -> dict[str, Any]:
 
 
 def resolve_world_path(path: str | Path | None) -> Path:
-    """Find a world file: as given (or the default), relative to the current directory,
-    then to the repository root."""
-    return _world_path(path)[0]
+    """Find a world file: ``None`` is the shipped kitchen (:data:`DEFAULT_WORLD`); a name
+    (no ``/``, no suffix) is the shipped world with that file stem (``kitchen_small``) or
+    that ``world.name`` (``kitchen-small``); anything else is a path to the user's file
+    (relative to the working directory, as typed).
+
+    Raises:
+        SpecError: a name that no shipped world has.
+    """
+    if path is None:
+        return DEFAULT_WORLD
+    text = str(path)
+    if not is_name(text):
+        return Path(path)
+    if text == "toy":
+        raise SpecError("--world toy is the kinematic toy world, which has no layout file")
+    found = find_world(text)
+    if found is None:  # the name a layout gives itself (world.name), which runs record
+        by_name = find_world_files(text)
+        found = by_name[0] if len(by_name) == 1 else None
+    if found is None:
+        raise SpecError(f"--world {quote(text)}: no world of that name ships with roll (shipped: "
+                        f"{', '.join(shipped_names('worlds'))}, and toy); give a path to a world file, e.g. ./{text}.yaml")
+    return found
 
 
 def _world_path(path: str | Path | None) -> tuple[Path, Path | None]:
     """The world file (see :func:`resolve_world_path`) and the directory a relative path
-    was found under when that is not the working directory (the repository root)."""
-    p = Path(path) if path is not None else DEFAULT_WORLD
-    if p.is_absolute() or p.exists() or p.is_symlink():
-        return p, None
-    alt = REPO_ROOT / p
-    return (alt, REPO_ROOT) if alt.exists() else (p, None)
+    was found under when that is not the working directory (never, now: kept for callers)."""
+    return resolve_world_path(path), None
+
+
+def robot_path(urdf: str, world_file: Path) -> Path | None:
+    """The robot description a layout's ``robot.urdf`` names: a name (``b21``) is the
+    robot shipped with roll (``None`` if none has that name); a relative path is relative
+    to the layout file's directory; an absolute path is itself."""
+    if is_name(urdf):
+        return find("robots", urdf)
+    u = Path(urdf)
+    return u if u.is_absolute() else world_file.parent / u
 
 
 #: The largest robot description (URDF) read (bytes).
@@ -250,35 +276,27 @@ def check_urdf(urdf: Path, *, world_file: str) -> None:
                         file=str(urdf), line=1)
 
 
-#: Where :func:`find_world_files` looks for layouts by name (cwd first, then the repo).
-WORLDS_DIR = Path("data/worlds")
+#: Where :func:`find_world_files` looks for layouts by name: the worlds shipped with roll.
+WORLDS_DIR = shipped_dir("worlds")
 
 
 def find_world_files(name: str) -> list[Path]:
-    """The layout files under ``data/worlds/`` (relative to the current directory, then to
-    the repository root) whose ``world.name`` is ``name``.
+    """The shipped layout files (:data:`WORLDS_DIR`) whose ``world.name`` is ``name``.
 
     Runs record their world by this name only (``runs.world``), so this is how a stored
-    run's world is found again. Files that do not parse are skipped (they cannot be the
+    run's world is found again; a run in a world of the user's own is drawn with its file
+    given (``--world FILE``). Files that do not parse are skipped (they cannot be the
     world a run used).
     """
     out: list[Path] = []
-    seen: set[Path] = set()
-    for d in (Path.cwd() / WORLDS_DIR, REPO_ROOT / WORLDS_DIR):
-        if not d.is_dir():
+    for f in sorted(WORLDS_DIR.glob("*.y*ml")):
+        try:
+            doc = load_yaml(f)
+        except SpecError:
             continue
-        for f in sorted(d.glob("*.y*ml")):
-            real = f.resolve()
-            if real in seen:
-                continue
-            seen.add(real)
-            try:
-                doc = load_yaml(f)
-            except SpecError:
-                continue
-            w = doc.get("world") if isinstance(doc, dict) else None
-            if isinstance(w, dict) and w.get("name") == name:
-                out.append(f)
+        w = doc.get("world") if isinstance(doc, dict) else None
+        if isinstance(w, dict) and w.get("name") == name:
+            out.append(f)
     return out
 
 
@@ -335,11 +353,11 @@ def load_layout(path: str | Path | None = None) -> Layout:
         raise err("physics.control_dt must be at least physics.time_step", ["physics", "control_dt"])
 
     rb = w["robot"]
-    urdf = Path(rb["urdf"])
     uline = line_of(doc, ["world", "robot", "urdf"])
-    if not urdf.is_absolute():
-        cand = [p.parent / urdf, Path.cwd() / urdf, REPO_ROOT / urdf]
-        urdf = next((c for c in cand if c.exists() or c.is_symlink()), cand[0])
+    urdf = robot_path(str(rb["urdf"]), p)
+    if urdf is None:
+        raise err(f"robot description {quote(rb['urdf'])}: no robot of that name ships with roll (shipped: "
+                  f"{', '.join(shipped_names('robots'))}); give a path to a URDF file", ["robot", "urdf"])
     if not (urdf.exists() or urdf.is_symlink()):
         raise err(f"robot description {quote(rb['urdf'])} not found (looked for {urdf})", ["robot", "urdf"])
     urdf = reference(urdf, scope, relative_to=Path.cwd(), what="robot description", file=file, line=uline,
