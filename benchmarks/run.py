@@ -3,7 +3,8 @@
 Figures (BENCHMARKS.md holds the latest with this command): CLI start; simulation
 real-time factor and overhead against bare stepping; collection overhead; dispatch cost
 per event; store bulk writes and retrieval on SQLite and PostgreSQL; storage against
-logging everything; the Figure 7 protocol's wall time.
+logging everything; the peak memory of exporting and showing 1,000,000 values; the
+Figure 7 protocol's wall time.
 """
 
 from __future__ import annotations
@@ -13,7 +14,14 @@ import sys
 
 def main() -> None:
     """Run every benchmark in turn."""
-    from benchmarks import dispatch_bench, interpreter_bench, pipeline_bench, sim_bench, store_bench
+    from benchmarks import (
+        dispatch_bench,
+        export_bench,
+        interpreter_bench,
+        pipeline_bench,
+        sim_bench,
+        store_bench,
+    )
 
     quick = "--quick" in sys.argv
     print("# roll benchmarks (medians over repetitions, min and max; ratios measured side by side)\n")
@@ -25,6 +33,8 @@ def main() -> None:
     interpreter_bench.main()
     print("\n## Store", flush=True)
     store_bench.main()
+    print("\n## Bounded output", flush=True)
+    export_bench.main()
     print(flush=True)
     pipeline_bench.main(figure7=not quick)
 

@@ -14,7 +14,8 @@ import sqlalchemy as sa
 from tests.hardening.consistency import check_consistent, sa_url
 from tests.hardening.helpers import assert_clean_proc, make_project, roll_popen
 
-WORKERS, RUNS, PER_RUN = 4, 8, 6
+#: Per run: six navigations and the robot-path trace (`roll collect` traces by default).
+WORKERS, RUNS, PER_RUN = 4, 8, 7
 
 
 def _four_collects(tmp_path: Path, store: str) -> None:
@@ -46,7 +47,7 @@ def _four_collects(tmp_path: Path, store: str) -> None:
                                     "having count(*) > 1")).all()
             assert not dup
             (n_specs,) = c.execute(sa.text("select count(*) from specs")).one()
-            assert n_specs == 1  # the same spec registered once, however many processes raced
+            assert n_specs == 2  # the spec and the built-in robot-path trace, each registered once however many raced
     finally:
         eng.dispose()
 

@@ -21,8 +21,9 @@ from tests.hardening.consistency import check_consistent
 from tests.hardening.helpers import Project, assert_clean_proc, make_project, roll_popen, roll_proc
 
 RNG_SEED = 20261213
-#: Experiences per run of the toy tour (n=3): six navigate tasks.
-PER_RUN = 6
+#: Experiences per run of the toy tour (n=3): six navigate tasks, and the robot-path trace
+#: that `roll collect` records by default.
+PER_RUN = 7
 
 
 def _collect_args(p: Project, store: str, runs: int, seed: int = 0) -> list[str]:
@@ -111,11 +112,13 @@ def test_kill_abstract_and_learn(command: str, big_store: tuple[Project, Path], 
     out = json.loads(res.stdout)
     final = check_consistent(str(p.db), per_run=PER_RUN)
     # every succeeded navigation exactly once, however often the abstraction was cut off
-    assert final.abstract_rows == start.experiences
+    navigations = start.experiences - start.complete_runs  # each run also holds its robot-path trace
+    assert navigations == 900
+    assert final.abstract_rows == navigations
     if command == "abstract":
-        assert out["total_rows"] == start.experiences
+        assert out["total_rows"] == navigations
     else:
-        assert out["training_rows"] == start.experiences
+        assert out["training_rows"] == navigations
         # every stored model is whole: its blob loads with the trusted loader
         from sklearn.tree import DecisionTreeRegressor
 

@@ -321,7 +321,8 @@ PATH_PARAMS: dict[str, str] = {
     "store export out": "out", "store prune store": "store",
     "model spec": "in", "model out": "out", "model store": "store",
     "model simulate file": "in", "model simulate compare": "in", "model simulate world": "in",
-    "model simulate spec": "in", "model simulate store": "store",
+    "model simulate spec": "in", "model simulate store": "store", "spec validate plan": "in", "spec validate world": "in",
+    "experiment figure7 world": "in",
     "init directory": "outdir",
 }
 #: Parameters that take no path (names of plans and automata, numbers, flags, text).

@@ -31,24 +31,38 @@ def _base(tmp_path: Path, collisions: str) -> Path:
 @pytest.mark.parametrize("body, match, line", [
     ('<robot name="x"><link name="base_link">\n<oops>\n</robot>\n', "not well-formed XML", 3),
     ("this is not a robot\n", "not well-formed XML", 1),
-    ('<?xml version="1.0"?>\n<html><body/></html>\n', "root element is <html>", None),
+    ('<?xml version="1.0"?>\n<html><body/></html>\n', "root element is not <robot>", 1),
 ])
-def test_malformed_urdf_is_a_world_error_naming_the_file(tmp_path: Path, body: str, match: str,
-                                                         line: int | None) -> None:
+def test_malformed_urdf_is_a_spec_error_naming_the_file(tmp_path: Path, body: str, match: str,
+                                                        line: int | None) -> None:
+    """The layout loader parses the URDF (expat, before pybullet): malformed XML is a
+    SpecError at the URDF's line, naming the world that refers to it."""
     layout = _robot(tmp_path, body)
-    with pytest.raises(WorldError, match=match) as err:
+    with pytest.raises(SpecError, match=match) as err:
         load_world(layout)
     e = err.value
-    assert isinstance(e, SpecError) and isinstance(e, RollError)
+    assert isinstance(e, RollError)
     assert e.file == str(tmp_path / "robot.urdf") and e.line == line
-    assert "pybullet cannot load the robot description" in str(e) and str(layout) in str(e)
+    assert "robot description" in str(e) and str(layout) in str(e)
+
+
+#: Well-formed URDF that pybullet refuses (a visual mesh that is not there).
+PYBULLET_REFUSES = ('<robot name="r"><link name="base_link"><visual><geometry><mesh filename="missing.obj"/>'
+                    '</geometry></visual></link></robot>')
+
+
+def test_a_urdf_pybullet_refuses_is_a_world_error_naming_the_file(tmp_path: Path) -> None:
+    layout = _robot(tmp_path, PYBULLET_REFUSES)
+    with pytest.raises(WorldError, match="pybullet cannot load the robot description") as err:
+        load_world(layout)
+    assert isinstance(err.value, SpecError) and str(layout) in str(err.value)
 
 
 def test_a_failed_load_closes_its_pybullet_client(tmp_path: Path) -> None:
     from roll_cli.world.kitchen._pybullet import import_pybullet
 
     pb = import_pybullet()
-    layout = _robot(tmp_path, "<robot")
+    layout = _robot(tmp_path, PYBULLET_REFUSES)
     before = pb.connect(pb.DIRECT)
     pb.disconnect(physicsClientId=before)
     for _ in range(3):
