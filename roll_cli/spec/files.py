@@ -177,41 +177,44 @@ class Scope:
             return False
 
 
-#: Folders of roll's project layout (``roll init``: ``plans/``, ``specs/`` with
-#: ``specs/abstract/`` and ``specs/learn/``, ``worlds/``): a file under one of them belongs
-#: to the folder that holds the nearest of them.
-PROJECT_FOLDERS = frozenset({"specs", "plans", "worlds", "abstract", "learn"})
+#: Top-level folders of roll's project layout (``roll init``), and the spec folders that
+#: sit inside ``specs/``.
+LAYOUT_FOLDERS = ("plans", "specs", "worlds", "robots")
+SPEC_SUBFOLDERS = frozenset({"abstract", "learn"})
 
 
-def project_of(named: str | Path) -> Path | None:
-    """The part of the user's project a file belongs to by roll's layout: the folder
-    holding the nearest of :data:`PROJECT_FOLDERS` above it (``proj/specs`` for
-    ``proj/specs/learn/x.yaml``, ``proj`` for ``proj/worlds/w.yaml``; ``None`` outside
-    that layout)."""
-    real = real_path(named)
-    for d in real.parents:
-        if d.name in PROJECT_FOLDERS:
-            return d.parent
-    return None
+def layout_roots(named: str | Path) -> tuple[Path, ...]:
+    """The folders of the user's project that a file may reach by roll's layout.
+
+    A file in ``abstract/`` or ``learn/`` may reach the folder holding them (its
+    ``specs/``: ``collect: ../navigation_time.yaml``). A file in a project's ``plans/``,
+    ``specs/`` (or below) or ``worlds/`` may reach that project's ``plans/``, ``specs/``,
+    ``worlds/`` and ``robots/`` — and nothing else of the project's folder, so a
+    ``~/plans/p.yaml`` can never import ``~/.ssh``.
+    """
+    d = real_path(named).parent
+    out: list[Path] = []
+    if d.name in SPEC_SUBFOLDERS:
+        d = d.parent
+        out.append(d)
+    if d.name in LAYOUT_FOLDERS:
+        out.extend(d.parent / f for f in LAYOUT_FOLDERS)
+    return tuple(out)
 
 
 def allowed_roots(named: str | Path, *, base: str | Path | None = None) -> tuple[Path, ...]:
     """The directories that references found in ``named`` (a file the user named on the
     command line) and, transitively, in the files it references may resolve into.
 
-    They are (a) the directory of ``named``; (b) its project by roll's layout
-    (:func:`project_of`: ``proj/specs`` for ``proj/specs/learn/x.yaml``), so that
-    ``collect: ../navigation_time.yaml`` and abstraction names in ``specs/abstract/`` work
-    from any working directory; (c) roll's shipped data, :data:`PACKAGE_DIR`. All are
-    resolved (symlinks followed). The working directory plays no part (``base`` is
-    accepted for callers that found ``named`` under a directory of their own and is used
+    They are (a) the directory of ``named``; (b) the folders of its project that roll's
+    layout connects it to (:func:`layout_roots`: ``proj/specs`` for
+    ``proj/specs/learn/x.yaml``, and ``proj/{plans,specs,worlds,robots}``); (c) roll's
+    shipped data, :data:`PACKAGE_DIR`. All are resolved (symlinks followed). The working
+    directory plays no part (``base``, a directory a caller found ``named`` under, is used
     like (a)).
     """
     real = real_path(named)
-    roots = [real.parent]
-    project = project_of(real)
-    if project is not None:
-        roots.append(project)
+    roots = [real.parent, *layout_roots(real)]
     if base is not None:
         b = real_path(base)
         if real.is_relative_to(b):

@@ -214,14 +214,33 @@ def test_allowed_roots_is_the_rule(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     link = tmp_path / "link.yaml"
     link.symlink_to(named)
     assert allowed_roots(link)[0] == (tmp_path / "a" / "b").resolve()  # the named file's symlinks followed
+    proj = (tmp_path / "proj").resolve()
+    layout = {proj / "plans", proj / "specs", proj / "worlds", proj / "robots", PACKAGE_DIR}
     spec = tmp_path / "proj" / "specs" / "learn" / "y.yaml"
     spec.parent.mkdir(parents=True)
     spec.write_text("x: 1")
-    assert allowed_roots(spec) == ((tmp_path / "proj" / "specs").resolve(), PACKAGE_DIR)  # the project's specs
+    assert allowed_roots(spec)[0] == proj / "specs" and set(allowed_roots(spec)) == layout  # learn/ reaches specs/
     world = tmp_path / "proj" / "worlds" / "w.yaml"
     world.parent.mkdir(parents=True)
     world.write_text("x: 1")
-    assert allowed_roots(world) == ((tmp_path / "proj").resolve(), PACKAGE_DIR)
+    assert allowed_roots(world)[0] == proj / "worlds" and set(allowed_roots(world)) == layout
+    assert not any(proj.is_relative_to(r) for r in allowed_roots(world))  # never the project folder itself
+    loose = tmp_path / "abstract" / "z.yaml"  # spec folders without a specs/ above them reach their parent
+    loose.parent.mkdir()
+    loose.write_text("x: 1")
+    assert allowed_roots(loose) == (tmp_path.resolve(), PACKAGE_DIR)
+
+
+def test_a_plan_in_a_home_folder_cannot_reach_the_home_folder(tmp_path: Path) -> None:
+    """``~/plans/p.yaml`` may import from ``~/plans`` or ``~/specs``, never ``~/.ssh``."""
+    home = tmp_path / "home"
+    (home / ".ssh").mkdir(parents=True)
+    (home / ".ssh" / "id.yaml").write_text(f"key: {SECRET}\n")
+    (home / "plans").mkdir()
+    plan = home / "plans" / "p.yaml"
+    plan.write_text("imports: [../.ssh/id.yaml]\n" + PLAN_BODY)
+    msg = assert_user_error(invoke(["spec", "validate", str(plan)]), plan)
+    assert "outside" in msg and "s3cr3t" not in msg
 
 
 # -- item 3: alias bombs ------------------------------------------------------------------
