@@ -639,7 +639,6 @@ class ExperienceStore:
                    batch: int) -> Iterator[tuple[Any, ...]]:
         colname = {k: f"{k[0]}@{k[1]}" for k in keys}
         names = list(colname.values())
-        intervals = [colname[k] for k in keys if k[1] == _INTERVAL]
         utc: dict[Any, datetime] = {}
         empty: dict[str, Any] = {}
         last: int | None = None
@@ -662,17 +661,15 @@ class ExperienceStore:
                 last = int(metas[-1][0])
                 values: dict[int, dict[str, Any]] = {}
                 data_q = (sa.select(data_values.c.experience_id, data_values.c.name, data_values.c.event,
-                                    data_values.c.seq, data_values.c.kind, data_values.c.num, data_values.c.text)
+                                    data_values.c.kind, data_values.c.num, data_values.c.text)
                           .where(data_values.c.experience_id.in_([int(m[0]) for m in metas]))
-                          .order_by(data_values.c.experience_id, data_values.c.id))
+                          .order_by(data_values.c.experience_id, data_values.c.seq, data_values.c.id))
                 res = conn.execution_options(stream_results=True).execute(data_q)
-                unsorted: set[tuple[int, str]] = set()  # interval lists whose seq went backwards
-                last_seq: dict[tuple[int, str], int] = {}
-                try:  # a few thousand rows at a time (a server-side cursor on PostgreSQL)
-                    cur_eid: int | None = None
+                try:  # a few thousand rows at a time (a server-side cursor on PostgreSQL); interval
+                    cur_eid: int | None = None  # samples come in seq order, so no sort is needed here
                     cur: dict[str, Any] = {}
                     for part in res.partitions(_FETCH):
-                        for eid, name, event, seq, kind, num, text in part:
+                        for eid, name, event, kind, num, text in part:
                             col = colname.get((name, event))
                             if col is None:  # committed after the columns were read: not in this export
                                 continue
@@ -680,28 +677,16 @@ class ExperienceStore:
                                 cur_eid = eid
                                 cur = values[eid] = {}
                             v = num if kind == _NUM else _decode(kind, num, text)
-                            if event == _INTERVAL:  # samples come in value-id order, almost always by seq
+                            if event == _INTERVAL:
                                 slot = cur.get(col)
                                 if slot is None:
-                                    cur[col] = slot = ([], [])
-                                key = (eid, col)
-                                if seq < last_seq.get(key, -1):
-                                    unsorted.add(key)
-                                last_seq[key] = seq
-                                slot[0].append(seq)
-                                slot[1].append(v)
+                                    cur[col] = [v]
+                                else:
+                                    slot.append(v)
                             else:
                                 cur[col] = v
                 finally:
                     res.close()
-            for eid, vals in values.items():
-                for c in intervals:
-                    samples = vals.get(c)
-                    if samples is not None:
-                        seqs, vs = samples
-                        if (eid, c) in unsorted:
-                            vs = [v for _, v in sorted(zip(seqs, vs, strict=True), key=_first)]
-                        vals[c] = vs
             for m in metas:
                 vals = values.pop(m[0], empty)
                 at = m[10]
