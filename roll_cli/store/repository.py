@@ -1011,10 +1011,6 @@ def _topological(exps: Sequence[Experience]) -> tuple[list[int], list[int | None
     return order, parent_pos
 
 
-def _first(pair: tuple[Any, Any]) -> Any:
-    return pair[0]
-
-
 _BOOL = ValueKind.BOOL.value
 _POSE = ValueKind.POSE.value
 _STR = ValueKind.STR.value
