@@ -38,11 +38,12 @@ def collection_overhead(reps: int = 9) -> dict[str, Any]:
     plans and the specs happens once, before timing."""
     from roll_cli.automata import AutomataListener
     from roll_cli.stages.run import execute, load_specs, spec_rows
-    from roll_cli.stages.session import open_session
+    from roll_cli.stages.session import StoreSink, open_session
     from roll_cli.store import open_store
 
     tmp = Path(tempfile.mkdtemp(prefix="roll-bench-"))
     store = open_store(str(tmp / "overhead.db"))
+    sink = StoreSink(store)
     session = open_session(REPO / "plans" / "set_table.yaml")
     try:
         specs = load_specs(ALL_SPECS, session)
@@ -50,10 +51,10 @@ def collection_overhead(reps: int = 9) -> dict[str, Any]:
         listener = AutomataListener(specs, functions=session.functions, fluents=session.world)
 
         def with_specs() -> None:
-            execute(session, store, "set-the-table", {}, [1], automata=listener, specs=rows)
+            execute(session, sink, "set-the-table", {}, [1], automata=listener, specs=rows)
 
         def without() -> None:
-            execute(session, store, "set-the-table", {}, [1])
+            execute(session, sink, "set-the-table", {}, [1])
 
         with_specs(), without()  # warm caches
         times = side_by_side({"all specs": with_specs, "no specs": without}, reps)
@@ -84,18 +85,18 @@ def storage_vs_record_all() -> dict[str, Any]:
     base, nav, allp, rec = (tmp / n for n in ("base.db", "nav.db", "all.db", "rec.db"))
     collect([], plan, str(base), seed=1)
     collect([REPO / "specs" / "navigation_time.yaml"], plan, str(nav), seed=1)
-    res_all = collect(ALL_SPECS, plan, str(allp), seed=1)
+    res_all = collect(ALL_SPECS, plan, str(allp), seed=1)  # its summary counts experiences per automaton
     run(plan, str(rec), seed=1, record_all=True, trace=False)
     b0 = _db_bytes(base)
     out = {"base_bytes": b0, "navigation_time": _db_bytes(nav) - b0, "all_specs": _db_bytes(allp) - b0,
            "record_all": _db_bytes(rec) - b0}
-    recorded = {e.automaton.split("/")[0] for r in res_all.runs for e in r.experiences}
+    recorded = {a.split("/")[0] for a, c in res_all.counts().items() if c["activations"]}
     out["problems_recorded"] = len(recorded)
     per: dict[str, int] = {}
     for spec in ALL_SPECS:  # each spec alone, on its own store: the bytes of each problem
         db = tmp / f"one-{Path(spec).stem}.db"
         res = collect([spec], plan, str(db), seed=1)
-        if any(r.experiences for r in res.runs):
+        if any(c["activations"] for c in res.counts().values()):
             per[Path(spec).stem] = _db_bytes(db) - b0
     out["per_spec"] = per
     out["ratio"] = out["record_all"] / max(out["navigation_time"], 1)

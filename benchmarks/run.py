@@ -4,7 +4,8 @@ Figures (BENCHMARKS.md holds the latest with this command): CLI start; simulatio
 real-time factor and overhead against bare stepping; collection overhead; dispatch cost
 per event; store bulk writes and retrieval on SQLite and PostgreSQL; storage against
 logging everything; the peak memory of exporting and showing 1,000,000 values; the
-Figure 7 protocol's wall time.
+costs that should stay flat as a store grows, at 1x, 3x and 9x a base size (``--quick``:
+a smaller base); the Figure 7 protocol's wall time.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ def main() -> None:
         export_bench,
         interpreter_bench,
         pipeline_bench,
+        scaling_bench,
         sim_bench,
         store_bench,
     )
@@ -35,6 +37,8 @@ def main() -> None:
     store_bench.main()
     print("\n## Bounded output", flush=True)
     export_bench.main()
+    print("\n## Scaling (1x, 3x, 9x a store)", flush=True)
+    scaling_bench.main(["--quick"] if quick else [])
     print(flush=True)
     pipeline_bench.main(figure7=not quick)
 

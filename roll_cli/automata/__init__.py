@@ -15,9 +15,11 @@ from roll_cli.automata.spec import (
     DatumSpec,
     ExperienceSpec,
     Invariant,
+    PlanSites,
     compile_task_path,
     load_experience_spec,
     load_experience_text,
+    plan_sites,
 )
 
 __all__ = [
@@ -29,9 +31,11 @@ __all__ = [
     "DatumSpec",
     "ExperienceSpec",
     "Invariant",
+    "PlanSites",
     "compile_task_path",
     "load_experience_spec",
     "load_experience_text",
+    "plan_sites",
     "render_tree",
     "to_mermaid",
     "snapshot",

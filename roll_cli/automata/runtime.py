@@ -5,7 +5,9 @@ condition), so a task event that matches no automaton costs two dictionary looku
 a few attribute reads. Activations are the automata's states: one per matching task (a
 program anchor), per interval in which a fluent condition holds (a fluent anchor), or
 both at once (a combined anchor). Each activation yields one
-:class:`~roll_cli.core.records.Experience`.
+:class:`~roll_cli.core.records.Experience`. The index is built by the anchor kinds
+(:mod:`roll_cli.automata.anchors`); nodes, activations and watches are the records of
+:mod:`roll_cli.automata.state`.
 
 Semantics (the contract the tests check; see ``docs/automata.md``):
 
@@ -21,6 +23,13 @@ Semantics (the contract the tests check; see ``docs/automata.md``):
   first evaluation that sees the edge.
 * A guard is evaluated at each would-be begin; when false, that activation does not
   count: no experience, no occurrence number, no children.
+* A positional anchor (``go-to[2]``, ``place-object/go-to[2]``) matches the n-th task
+  that the rest of the anchor matches among the tasks begun inside the same enclosing
+  plan call (the nearest enclosing plan task; the run, for the root task). Every
+  matching task counts, whether or not the automaton then activates for it (its parent,
+  its guard); a task that a ``with-retry`` or ``loop`` begins again counts again. The
+  counting hooks (:meth:`AutomataListener._begin_counting`) replace the plain ones only
+  when a spec has a positional anchor.
 * Interval data is sampled at the begin event (seq 0), then at the first tick at or
   after each multiple of ``1/rate`` since the begin (seq 1, 2, ...). A rate above the
   tick rate gives one sample per tick.
@@ -42,17 +51,11 @@ Semantics (the contract the tests check; see ``docs/automata.md``):
 
 from __future__ import annotations
 
-import copy
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-from enum import Enum
-from re import Pattern
 from typing import Any
 
-from roll_cli.core.enums import AnchorKind, DataEvent, TaskKind, TaskStatus
-from roll_cli.core.errors import EvaluationError
-from roll_cli.core.geometry import Pose
+from roll_cli.core.enums import DataEvent, TaskStatus
 from roll_cli.core.records import (
     EMPTY,
     Datum,
@@ -68,187 +71,21 @@ from roll_cli.core.records import (
 from roll_cli.expr import Compiled, Function
 from roll_cli.plan.listener import PlanListener
 
+from .anchors import PLANLIKE, _Families
 from .spec import AutomatonSpec, ExperienceSpec, recompile
+from .state import AutomatonError, _Activation, _check_number, _Node, _Watch, snapshot
 
 #: Slack when comparing simulated times (float accumulation of dt).
 EPS = 1e-9
 
-_PLANLIKE = (TaskKind.PLAN, TaskKind.PRIMITIVE)
-_SCALARS = (str, int, float, bool, type(None), Pose)
-
-
-@dataclass(frozen=True, slots=True)
-class AutomatonError:
-    """A run-time error of an automaton expression; the plan went on.
-
-    Attributes:
-        spec: The spec file.
-        automaton: The automaton's path.
-        datum: The datum's name, or ``guard`` / ``invariant``.
-        event: The event of the datum (``None`` for guards and conditions).
-        t: Simulated seconds.
-        message: What went wrong.
-    """
-
-    spec: str
-    automaton: str
-    datum: str
-    event: DataEvent | None
-    t: float
-    message: str
-
-    def __str__(self) -> str:
-        at = f" at {self.event.value}" if self.event is not None else ""
-        return f"{self.spec}: automaton {self.automaton!r}, {self.datum}{at} (t={self.t:.3f}): {self.message}"
-
-
-def snapshot(value: Any) -> Any:
-    """An immutable-or-private copy of a recorded value: scalars and poses as they are,
-    mappings as new dicts, lists and tuples copied element by element, anything else
-    deep-copied. Later changes of the plan's variables never alter what was recorded."""
-    if isinstance(value, _SCALARS) or isinstance(value, Enum):
-        return value
-    if isinstance(value, Mapping):
-        return {k: snapshot(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [snapshot(v) for v in value]
-    if isinstance(value, tuple):
-        return tuple(snapshot(v) for v in value)
-    if isinstance(value, set | frozenset):
-        return frozenset(snapshot(v) for v in value)
-    return copy.deepcopy(value)
-
-
-def _check_number(value: Any) -> Any:
-    """``value``, unless it is a number (or a pose's coordinate) the store cannot hold as
-    one: inf, nan, or an integer too large for a float (docs/decisions.md, "non-finite
-    numbers"). Numbers inside lists and mappings are stored by the JSON convention."""
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise EvaluationError(f"the value is {value!r}, not a finite number")
-    elif isinstance(value, int) and not isinstance(value, bool):
-        if value.bit_length() > _FLOAT_BITS:
-            raise EvaluationError(f"the value is an integer of {value.bit_length()} bits, too large for a number")
-    elif isinstance(value, Pose) and not all(math.isfinite(c) for c in (value.x, value.y, value.z, value.yaw)):
-        raise EvaluationError("the value is a pose with a coordinate that is not a finite number")
-    return value
-
-
-#: Integers of more bits than this have no float value.
-_FLOAT_BITS = 1024
-
-
-class _Node:
-    """Runtime form of one automaton: its compiled expressions and its place in the tree."""
-
-    __slots__ = ("begin", "children", "condition", "end", "file", "fluent_children", "guard", "index",
-                 "interval", "name", "parent", "path", "period", "program", "regex", "spec",
-                 "spec_hash", "target")
-
-    def __init__(self, spec: AutomatonSpec, exp: ExperienceSpec, index: int, parent: _Node | None,
-                 compiled: tuple[Compiled | None, Compiled | None, tuple[Compiled, ...],
-                                 tuple[Compiled, ...], tuple[Compiled, ...]]) -> None:
-        cond, guard, begin, interval, end = compiled
-        self.spec = spec
-        self.file = exp.file
-        self.spec_hash = exp.content_hash
-        self.index = index
-        self.name = spec.name
-        self.path = spec.path
-        self.parent = parent
-        self.program: AnchorKind | None = spec.invariant.program
-        self.target = spec.invariant.target
-        self.regex: Pattern[str] | None = spec.invariant.path_regex
-        self.condition = cond
-        self.guard = guard
-        self.begin = tuple(zip((d.name for d in spec.begin), begin, strict=True))
-        self.interval = tuple(zip((d.name for d in spec.interval), interval, strict=True))
-        self.end = tuple(zip((d.name for d in spec.end), end, strict=True))
-        self.period = 1.0 / spec.rate
-        self.children: list[_Node] = []
-        self.fluent_children: list[_Node] = []
-
-    def __repr__(self) -> str:
-        return f"<automaton {self.path}>"
-
-
-class _Frame:
-    """What data-source functions read: the runtime, the node, the enclosing activation,
-    the anchored task and its variables. Activations and watches are frames."""
-
-    __slots__ = ("node", "parent", "rt", "scope", "task")
-
-    def __init__(self, rt: AutomataListener, node: _Node, parent: _Activation | None,
-                 task: TaskInfo | None, scope: Mapping[str, Any]) -> None:
-        self.rt = rt
-        self.node = node
-        self.parent = parent
-        self.task = task
-        self.scope = scope
-
-
-class _Activation(_Frame):
-    """One active (or finished) state of an automaton: the future Experience."""
-
-    __slots__ = ("anchor_tid", "begin_values", "children", "counts", "data", "done", "failure_class",
-                 "failure_message", "key", "next_sample", "occurrence", "outcome", "result", "seq",
-                 "t_begin", "t_end", "watch", "watches")
-
-    def __init__(self, rt: AutomataListener, node: _Node, parent: _Activation | None,
-                 task: TaskInfo | None, scope: Mapping[str, Any], t: float) -> None:
-        super().__init__(rt, node, parent, task, scope)
-        self.t_begin = t
-        self.t_end: float | None = None
-        self.key = 0
-        self.occurrence = 0
-        self.outcome: TaskStatus | None = None
-        self.failure_class: str | None = None
-        self.failure_message: str | None = None
-        self.result: Any = None
-        self.begin_values: dict[str, Any] = {}
-        self.data: list[Datum] = []
-        self.children: list[_Activation] = []
-        self.watches: list[_Watch] = []
-        self.counts: dict[_Node, int] = {}
-        self.done = False
-        self.seq = 0
-        self.next_sample = math.inf
-        self.anchor_tid: int | None = None
-        self.watch: _Watch | None = None
-
-    def experience(self) -> Experience:
-        return Experience(
-            key=self.key,
-            automaton=self.node.path,
-            spec_hash=self.node.spec_hash,
-            parent_key=self.parent.key if self.parent is not None else None,
-            occurrence=self.occurrence,
-            task_id=self.task.id if self.task is not None else None,
-            t_begin=self.t_begin,
-            t_end=self.t_end,
-            outcome=self.outcome if self.outcome is not None else TaskStatus.CANCELLED,
-            failure_class=self.failure_class,
-            data=tuple(self.data),
-        )
-
-
-class _Watch(_Frame):
-    """A fluent condition being watched: for a root or child fluent anchor (no task), or
-    for a combined anchor (one watch per matching task)."""
-
-    __slots__ = ("active", "dead", "holding", "reported")
-
-    def __init__(self, rt: AutomataListener, node: _Node, parent: _Activation | None,
-                 task: TaskInfo | None, scope: Mapping[str, Any]) -> None:
-        super().__init__(rt, node, parent, task, scope)
-        self.active: _Activation | None = None
-        self.holding = False
-        self.dead = False
-        self.reported = False
+__all__ = ["EPS", "AutomataListener", "AutomatonError", "snapshot"]
 
 
 class AutomataListener(PlanListener):
     """Runs experience automata beside a plan and collects their experiences.
+
+    A :class:`~roll_cli.core.recording.Recorder`: :meth:`reset`, :meth:`experiences`,
+    :meth:`error_lines`. It records only; the stage writes what it recorded.
 
     Args:
         specs: The loaded experience specs (:func:`load_experience_spec`).
@@ -266,42 +103,29 @@ class AutomataListener(PlanListener):
                  fluents: FluentReader | None = None) -> None:
         self.specs = tuple(specs)
         self.nodes: list[_Node] = []
-        self._by_name: dict[str, tuple[_Node, ...]] = {}
-        self._by_label: dict[str, tuple[_Node, ...]] = {}
-        self._path_nodes: tuple[_Node, ...] = ()
-        self._root_fluent: tuple[_Node, ...] = ()
-        by_name: dict[str, list[_Node]] = {}
-        by_label: dict[str, list[_Node]] = {}
-        path_nodes: list[_Node] = []
-        root_fluent: list[_Node] = []
-        for exp in self.specs:
-            compiled = recompile(exp, functions)
+        families = _Families()
+        for loaded in self.specs:
+            exp = recompile(loaded, functions)  # the same tree, its expressions bound to `functions`
 
-            def add(a: AutomatonSpec, parent: _Node | None, exp: ExperienceSpec = exp,
-                    compiled: dict[int, Any] = compiled) -> None:
-                node = _Node(a, exp, len(self.nodes), parent, compiled[id(a)])
+            def add(a: AutomatonSpec, parent: _Node | None, exp: ExperienceSpec = exp) -> None:
+                node = _Node(a, exp, len(self.nodes), parent)
                 self.nodes.append(node)
                 if parent is not None:
                     parent.children.append(node)
-                if node.program is AnchorKind.PLAN_EXECUTION:
-                    by_name.setdefault(node.target or "", []).append(node)
-                elif node.program is AnchorKind.TASK_LABEL:
-                    by_label.setdefault(node.target or "", []).append(node)
-                elif node.program is AnchorKind.TASK_PATH:
-                    path_nodes.append(node)
-                elif parent is None:
-                    root_fluent.append(node)
-                else:
-                    parent.fluent_children.append(node)
+                a.invariant.anchor.index(node, parent, families)
                 for c in a.children:
                     add(c, node)
 
             for root in exp.automata:
                 add(root, None)
-        self._by_name = {k: tuple(v) for k, v in by_name.items()}
-        self._by_label = {k: tuple(v) for k, v in by_label.items()}
-        self._path_nodes = tuple(path_nodes)
-        self._root_fluent = tuple(root_fluent)
+        self._index = index = families.freeze()
+        self._by_name = index.by_name
+        self._path_nodes = index.path_nodes
+        self._positional = index.positional
+        self._root_fluent = index.root_fluent
+        if self._positional:  # only then does a task begin cost the counting
+            self.on_task_begin = self._begin_counting  # type: ignore[method-assign]
+            self.on_task_end = self._end_counting  # type: ignore[method-assign]
         self._initial_fluents = fluents
         self.errors: list[AutomatonError] = []
         self.error_counts: dict[tuple[str, str, str, DataEvent | None], int] = {}
@@ -325,9 +149,9 @@ class AutomataListener(PlanListener):
         self._samplers: list[_Activation] = []
         self._next_due = math.inf
         self._root_counts: dict[_Node, int] = {}
+        self._call_of: dict[int, int] = {}
+        self._nth: dict[int, dict[int, int]] = {}
         self._run_seen = False
-        self._run_ended = False
-        self._time = 0.0
         for node in self._root_fluent:
             self._add_watch(node, None, None, EMPTY, 0.0, check=False)
 
@@ -335,6 +159,17 @@ class AutomataListener(PlanListener):
         """All experiences of the current (or last) run, in begin order (by key). Those
         still active are reported with ``t_end = None`` and outcome ``cancelled``."""
         return [a.experience() for a in self._all]
+
+    def error_lines(self) -> tuple[str, ...]:
+        """One line per datum (guard, condition) that failed in the last run, with how
+        often: ``automaton error: {error}``, plus `` (N times in this run)`` when N > 1
+        (the :class:`~roll_cli.core.recording.Recorder` protocol)."""
+        counts = self.error_counts
+        out: list[str] = []
+        for err in self.errors:
+            n = counts.get((err.spec, err.automaton, err.datum, err.event), 1)
+            out.append(f"automaton error: {err}" + (f" ({n} times in this run)" if n > 1 else ""))
+        return tuple(out)
 
     def active(self) -> list[str]:
         """Paths of the automata active right now, in begin order (for displays)."""
@@ -370,6 +205,41 @@ class AutomataListener(PlanListener):
             return
         self._match(event, named)
 
+    def _begin_counting(self, event: TaskBegan) -> None:
+        """:meth:`on_task_begin` when a spec has positional anchors: it also counts, per
+        enclosing plan call, the tasks each positional anchor matches."""
+        task = event.task
+        tid, pid = task.id, task.parent_id
+        self._parent_of[tid] = pid
+        call_of = self._call_of
+        call = call_of.get(pid, 0) if pid is not None else 0  # the enclosing plan call (0: the run)
+        call_of[tid] = tid if task.kind in PLANLIKE else call
+        extra: list[_Node] | None = None
+        path = task.path
+        for node in self._positional:
+            kinds = node.kinds
+            if (kinds is None or task.kind in kinds) and node.regex.match(path):  # type: ignore[union-attr]
+                counts = self._nth.get(call)
+                if counts is None:
+                    counts = self._nth[call] = {}
+                n = counts[node.index] = counts.get(node.index, 0) + 1
+                if n == node.position:
+                    if extra is None:
+                        extra = []
+                    extra.append(node)
+        named = self._by_name.get(task.name)
+        if extra is None and named is None and task.label is None and not self._path_nodes:
+            return
+        self._match(event, named, extra)
+
+    def _end_counting(self, event: TaskEnded) -> None:
+        """:meth:`on_task_end` when a spec has positional anchors: a plan call's counts
+        go with it."""
+        tid = event.task.id
+        self._call_of.pop(tid, None)
+        self._nth.pop(tid, None)
+        AutomataListener.on_task_end(self, event)
+
     def on_tick(self, event: Tick) -> None:
         """Detect fluent edges and sample interval data that is due; otherwise nothing.
 
@@ -378,7 +248,6 @@ class AutomataListener(PlanListener):
         """
         self.fluents = event.fluents
         t = event.time
-        self._time = t
         if self._watches:
             for w in list(self._watches):
                 if not w.dead:
@@ -418,23 +287,14 @@ class AutomataListener(PlanListener):
                 self._end(a, t, TaskStatus.CANCELLED, None)
         for w in list(self._watches):
             self._remove_watch(w)
-        self._run_ended = True
 
     # ------------------------------------------------------------------ matching
 
-    def _match(self, event: TaskBegan, named: tuple[_Node, ...] | None) -> None:
+    def _match(self, event: TaskBegan, named: tuple[_Node, ...] | None, extra: list[_Node] | None = None) -> None:
         task = event.task
-        cands: list[_Node] = []
-        if named is not None and task.kind in _PLANLIKE:
-            cands.extend(named)
-        if task.label is not None:
-            lab = self._by_label.get(task.label)
-            if lab is not None:
-                cands.extend(lab)
-        for node in self._path_nodes:
-            assert node.regex is not None
-            if node.regex.match(task.path):
-                cands.append(node)
+        cands = self._index.candidates(task, named)
+        if extra is not None:
+            cands.extend(extra)
         if not cands:
             return
         if len(cands) > 1:

@@ -18,11 +18,18 @@ experience only in that context. Here:
   ``worse`` when the strongest test's effect is positive (fails more often, takes longer
   in this context) and ``better`` otherwise. Findings are ranked problems (``worse``)
   first, then by their smallest adjusted p-value, then by the size of the effect;
-* each finding comes with an experience spec that records exactly that context.
+* each finding comes with an experience spec that records exactly that context; the
+  specs' names (and their automata's) are unique within one agenda.
+
+Identical runs (same plan, plan file, world, seed and arguments: the simulation is
+deterministic, so they are copies of one run) are one sample, not several: the stage
+keeps the first of each such group (:func:`distinct_runs`) and reports the others.
 """
 
 from __future__ import annotations
 
+import functools
+import json
 import re
 from collections import defaultdict
 from collections.abc import Iterable, Mapping, Sequence
@@ -31,6 +38,7 @@ from typing import Any
 
 from roll_cli.behaviour import stats
 from roll_cli.core.enums import TaskKind, TaskStatus
+from roll_cli.plan.paths import compile_task_path
 
 NAMED_KINDS = (TaskKind.PLAN, TaskKind.PRIMITIVE)
 _IDENT = re.compile(r"[^A-Za-z0-9_-]+")
@@ -130,6 +138,32 @@ class Finding:
                 "anchor": self.anchor, "spec_name": self.spec_name, "spec": self.spec_text}
 
 
+def run_identity(run: Any) -> tuple[str, str, str, int, str]:
+    """What makes two runs the same sample: plan, plan file, world, seed and arguments."""
+    args = json.dumps(run.args or {}, sort_keys=True, default=str)
+    return (str(run.plan), str(run.plan_file or ""), str(run.world), int(run.seed), args)
+
+
+def distinct_runs(runs: Sequence[Any]) -> tuple[list[Any], dict[int, list[int]]]:
+    """Keep one run (the lowest id) of each group of identical runs (:func:`run_identity`).
+
+    Args:
+        runs: Run rows (``id``, ``plan``, ``plan_file``, ``world``, ``seed``, ``args``).
+
+    Returns:
+        ``(kept runs in id order, {kept run id: [ids of its copies]})`` (only groups with copies).
+    """
+    first: dict[tuple[str, str, str, int, str], Any] = {}
+    copies: dict[int, list[int]] = {}
+    for r in sorted(runs, key=lambda r: r.id):
+        key = run_identity(r)
+        if key in first:
+            copies.setdefault(first[key].id, []).append(r.id)
+        else:
+            first[key] = r
+    return sorted(first.values(), key=lambda r: r.id), copies
+
+
 @dataclass
 class Agenda:
     """The result of :func:`analyse`."""
@@ -145,11 +179,15 @@ class Agenda:
     candidates: list[Finding] = field(default_factory=list)
     #: Spec files written (by the stage, for ``--out``).
     written: list[str] = field(default_factory=list)
+    #: Identical runs counted once (by the stage): ``{kept run id: [ids of its copies]}``.
+    identical_runs: dict[int, list[int]] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         """Plain data for ``--json``."""
         return {"runs": self.runs, "tasks": self.tasks, "groups": self.groups, "tests": self.tested,
                 "correction": self.correction, "alpha": self.alpha, "min_count": self.min_count,
+                "identical_runs": [{"kept": k, "copies": v} for k, v in sorted(self.identical_runs.items())],
+                "runs_not_counted": sum(len(v) for v in self.identical_runs.values()),
                 "findings": [f.to_json() for f in self.findings], "written": self.written}
 
 
@@ -246,10 +284,10 @@ def analyse(obs: Sequence[TaskObs], *, min_count: int = 5, alpha: float = 0.05,
         paths_by_name[o.name].add(o.path)
         ctx_of_path[(o.name, o.path)] = o.context
     findings = [f for f in cands if f.significant]
-    for f in findings:
+    for f, name in zip(findings, spec_names(findings), strict=True):
         others = {p for p in paths_by_name[f.task] if ctx_of_path[(f.task, p)] != f.context}
         args = _common_args([o for o in obs if o.name == f.task and o.context == f.context])
-        f.anchor, f.spec_name, f.spec_text = skeleton(f, others, args)
+        f.anchor, f.spec_name, f.spec_text = skeleton(f, others, args, name=name)
     return Agenda(findings=findings, tested=len(pvals), groups=n_groups, tasks=len(obs),
                   runs=len({o.run_id for o in obs}), correction=correction, alpha=alpha, min_count=min_count,
                   candidates=cands)
@@ -273,20 +311,18 @@ def _common_args(xs: Sequence[TaskObs]) -> list[str]:
 # ------------------------------------------------------------------ spec skeletons
 
 def glob_match(pattern: str, path: str) -> bool:
-    """Whether a task-path glob matches a path (the semantics of docs/automata.md)."""
-    return _glob_re(pattern).fullmatch(path) is not None
+    """Whether a task-path glob matches a path: the automata's own matcher
+    (:func:`roll_cli.plan.paths.compile_task_path`, the semantics of docs/automata.md).
+
+    Raises:
+        ValueError: a pattern an experience spec would reject (empty, ``//``, ``**``
+            inside a segment).
+    """
+    return _compiled(pattern).match(path) is not None
 
 
-def _glob_re(pattern: str) -> re.Pattern[str]:
-    anchored = pattern.startswith("/")
-    segs = [s for s in pattern.strip("/").split("/")]
-    out = "" if anchored else "(?:/[^/]+)*"
-    for s in segs:
-        if s == "**":
-            out += "(?:/[^/]+)*"
-        else:
-            out += "/" + "".join("[^/]*" if ch == "*" else "[^/]" if ch == "?" else re.escape(ch) for ch in s)
-    return re.compile(out)
+#: Patterns compiled once: :func:`anchor_pattern` tries each candidate on many paths.
+_compiled = functools.lru_cache(maxsize=1024)(compile_task_path)
 
 
 def anchor_pattern(context: str, task: str, inside: Iterable[str], outside: Iterable[str]) -> list[str]:
@@ -312,6 +348,35 @@ def anchor_pattern(context: str, task: str, inside: Iterable[str], outside: Iter
     return ins
 
 
+def spec_names(findings: Sequence[Finding]) -> list[str]:
+    """Unique spec names for findings, in their order: ``<task>-in-<context's last plan>``,
+    with more of the context where two would clash (``navigate-in-set-the-table-go-to``
+    and ``navigate-in-clean-floor-go-to``), and the rank appended if they still do."""
+    def name(f: Finding, depth: int) -> str:
+        plans = [p for p in f.context.strip("/").split("/") if p]
+        return _ident(f"{f.task}-in-{'-'.join(plans[-depth:]) if plans else 'root'}")
+
+    depth = [1] * len(findings)
+    names = [name(f, 1) for f in findings]
+    while True:
+        seen: dict[str, list[int]] = defaultdict(list)
+        for i, n in enumerate(names):
+            seen[n].append(i)
+        clash = [i for ix in seen.values() if len(ix) > 1 for i in ix]
+        grown = False
+        for i in clash:
+            if depth[i] < findings[i].context.count("/"):
+                depth[i] += 1
+                names[i] = name(findings[i], depth[i])
+                grown = True
+        if not grown:
+            break
+    counts: dict[str, int] = defaultdict(int)
+    for n in names:
+        counts[n] += 1
+    return [_ident(f"{n[:55]}-{f.rank}") if counts[n] > 1 else n for n, f in zip(names, findings, strict=True)]
+
+
 def _ident(text: str) -> str:
     s = _IDENT.sub("-", text).strip("-") or "task"
     if not re.match(r"[A-Za-z_]", s):
@@ -328,12 +393,20 @@ def _q(text: str) -> str:
     return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
-def skeleton(f: Finding, outside_paths: Iterable[str], args: Sequence[str]) -> tuple[str, str, str]:
+def skeleton(f: Finding, outside_paths: Iterable[str], args: Sequence[str], *,
+             name: str | None = None) -> tuple[str, str, str]:
     """An experience spec (YAML text) recording the task of a finding in its context only.
 
     Each automaton records the time at begin and end, the outcome and failure class,
     the robot's pose at begin and end, and the task's arguments (``local(arg)`` at
     begin, for the arguments every task of the group had).
+
+    Args:
+        f: The finding.
+        outside_paths: The task's observed paths in other contexts (never to match).
+        args: The arguments to record.
+        name: The spec's name (default ``<task>-in-<context's last plan>``;
+            :func:`spec_names` makes them unique within one agenda).
 
     Returns:
         ``(anchor pattern(s) as text, spec name, YAML text)``.
@@ -341,7 +414,7 @@ def skeleton(f: Finding, outside_paths: Iterable[str], args: Sequence[str]) -> t
     inside = f.evidence["task_paths"]
     patterns = anchor_pattern(f.context, f.task, inside, outside_paths)
     ctx_name = f.context.strip("/").rsplit("/", 1)[-1] or "root"
-    base = _ident(f"{f.task}-in-{ctx_name}")
+    base = name or _ident(f"{f.task}-in-{ctx_name}")
     ev = f.evidence["context"]
     test = f.evidence["strongest"]
     lines = [

@@ -11,7 +11,9 @@ its child modes, recursively, by path) gets:
 * its duration distribution: the empirical summary, a parametric fit with a
   goodness-of-fit figure, and the summary per outcome;
 * for nodes with children, the residual time not spent in child modes and the outcome
-  given whether a child failed, which the Monte Carlo simulation needs.
+  given whether a child failed, which the Monte Carlo simulation needs;
+* the model's default chain for simulation (``chain``), chosen by a calibration check
+  on held-out runs (:func:`roll_cli.behaviour.simulate.check_chains`).
 
 The input is any tree of activations with the fields of
 :class:`~roll_cli.core.records.Experience` plus ``children`` (the store's
@@ -115,10 +117,11 @@ def _distribution(counter: Mapping[str, int]) -> dict[str, dict[str, float]]:
     return {k: {"n": int(v), "p": v / total} for k, v in sorted(counter.items(), key=lambda kv: (-kv[1], kv[0]))}
 
 
-def duration_model(xs: Sequence[float], *, keep_samples: bool = True) -> dict[str, Any]:
-    """Empirical summary, fitted family and (optionally) the samples of durations."""
+def duration_model(xs: Sequence[float], *, keep_samples: bool = True, fit: bool = True) -> dict[str, Any]:
+    """Empirical summary, fitted family (unless ``fit`` is false) and (optionally) the
+    samples of durations."""
     out = stats.summary(xs)
-    out["fit"] = stats.fit_duration(xs)
+    out["fit"] = stats.fit_duration(xs) if fit else None
     if keep_samples:
         out["samples"] = [round(float(x), 6) for x in xs]
     return out
@@ -142,7 +145,7 @@ class _NodeAcc:
 
 def learn_phha(roots: Sequence[ActivationLike], automaton: str, *, spec_hash: str | None = None,
                plan: str | None = None, conditions: Sequence[Any] = (),
-               keep_samples: bool = True) -> dict[str, Any]:
+               keep_samples: bool = True, fits: bool = True, check_chain: bool = True) -> dict[str, Any]:
     """Learn the PHHA of ``automaton`` from its root activations (with children).
 
     Args:
@@ -154,6 +157,10 @@ def learn_phha(roots: Sequence[ActivationLike], automaton: str, *, spec_hash: st
             outcome and duration tables.
         keep_samples: Keep the empirical durations in the model (needed for empirical
             Monte Carlo sampling).
+        fits: Fit parametric families to the durations (the chain check's fold models
+            skip them).
+        check_chain: Choose the model's default chain by a held-out calibration check
+            (needs the samples; without them the default is ``markov``, unchecked).
 
     Returns:
         The model as plain JSON-able data (see docs/behaviour.md for the format).
@@ -213,8 +220,8 @@ def learn_phha(roots: Sequence[ActivationLike], automaton: str, *, spec_hash: st
             "cut_off": acc.cut_off,
             "outcomes": _distribution(acc.outcomes),
             "failure_rate": sum(v for k, v in acc.outcomes.items() if is_failure(k)) / acc.n,
-            "duration": duration_model(acc.durations, keep_samples=keep_samples),
-            "duration_by_outcome": {k: duration_model(v, keep_samples=keep_samples)
+            "duration": duration_model(acc.durations, keep_samples=keep_samples, fit=fits),
+            "duration_by_outcome": {k: duration_model(v, keep_samples=keep_samples, fit=fits)
                                     for k, v in sorted(acc.by_outcome.items())},
         }
         if acc.children:
@@ -238,6 +245,11 @@ def learn_phha(roots: Sequence[ActivationLike], automaton: str, *, spec_hash: st
         "nodes": dict(sorted(nodes.items(), key=lambda kv: (kv[0].count("/"), kv[0]))),
         "conditions": [],
     }
+    if check_chain:
+        from roll_cli.behaviour.simulate import check_chains
+
+        model["chain"] = (check_chains(roots, automaton) if keep_samples else
+                          {"default": "markov", "checked": False, "reason": "learnt without samples"})
     for cond in conditions:
         if cond.node not in by_path:
             known = ", ".join(sorted(by_path))
@@ -295,6 +307,17 @@ def _mid(path: str) -> str:
     return "n_" + "".join(ch if ch.isalnum() else "_" for ch in path)
 
 
+def fit_label(fit: Mapping[str, Any] | None) -> str:
+    """A short text for a duration fit: ``lognormal (KS p 0.41)``, or for one its own KS
+    test rejects ``weibull REJECTED (KS p 0.020): empirical``; ``""`` without a fit."""
+    if not fit:
+        return ""
+    p = f"KS p {_fmt_p(float(fit['ks_pvalue']))}"
+    if fit.get("rejected"):
+        return f"{fit['family']} REJECTED ({p}): empirical"
+    return f"{fit['family']} ({p})"
+
+
 def to_mermaid(model: Mapping[str, Any]) -> str:
     """A Mermaid state diagram of the PHHA: composite states for nodes with children,
     edges labelled with transition probabilities, notes with outcome and duration."""
@@ -305,7 +328,9 @@ def to_mermaid(model: Mapping[str, Any]) -> str:
         nd = nodes[path]
         d = nd["duration"]
         mean = f"{d['mean']:.2f}s" if d.get("n") else "-"
-        return f"{path.rsplit('/', 1)[-1]} (n={nd['n']}, fail={nd['failure_rate']:.2f}, mean={mean})"
+        fit = fit_label(d.get("fit"))
+        return (f"{path.rsplit('/', 1)[-1]} (n={nd['n']}, fail={nd['failure_rate']:.2f}, mean={mean}"
+                + (f", {fit}" if fit else "") + ")")
 
     def emit(path: str, indent: str) -> None:
         nd = nodes[path]
@@ -340,7 +365,9 @@ def to_dot(model: Mapping[str, Any]) -> str:
         nd = nodes[path]
         d = nd["duration"]
         mean = f"{d['mean']:.2f} s" if d.get("n") else "-"
-        text = f"{path.rsplit('/', 1)[-1]}\\nn={nd['n']} fail={nd['failure_rate']:.2f}\\nmean {mean}"
+        fit = fit_label(d.get("fit"))
+        text = (f"{path.rsplit('/', 1)[-1]}\\nn={nd['n']} fail={nd['failure_rate']:.2f}\\nmean {mean}"
+                + (f"\\nfit {fit}" if fit else ""))
         if not nd.get("transitions"):
             out.append(f'{indent}{_mid(path)} [label="{text}"];')
             return
@@ -380,6 +407,9 @@ def check_model(model: Any, file: str = "<model>") -> dict[str, Any]:
     root = model.get("automaton")
     if not isinstance(nodes, dict) or root not in nodes:
         raise SpecError("behaviour model has no node for its automaton", file=file)
+    chain = model.get("chain")
+    if chain is not None and (not isinstance(chain, dict) or chain.get("default") not in ("markov", "sequences")):
+        raise SpecError("behaviour model: `chain` must be {\"default\": \"markov\" or \"sequences\", ...}", file=file)
     try:
         for path, nd in nodes.items():
             if not isinstance(nd, dict) or "outcomes" not in nd or not isinstance(nd.get("duration"), dict):

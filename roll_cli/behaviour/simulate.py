@@ -14,12 +14,19 @@ One simulated activation of a node:
 
 The chain of a node with child modes is walked in one of two ways (``chain``):
 
-* ``markov`` (default): the first-order transition probabilities, the PHHA proper;
+* ``markov``: the first-order transition probabilities, the PHHA proper;
 * ``sequences``: a whole sequence of modes is drawn from the sequences observed
   (weighted by how often each occurred), then each mode is simulated. A first-order
   chain lets the number of visits of a mode vary geometrically; a plan that always runs
   the same 19 steps is then predicted with a far too wide spread. Drawing observed
   sequences keeps the plan's structure and still varies durations and outcomes.
+
+The default, ``auto``, is the chain the model chose when it was learnt
+(:func:`check_chains`: leave-one-run-out, the chain with the lower mean CRPS on the
+held-out activations' durations); a model learnt without that check uses ``markov``.
+
+A fit rejected by its own Kolmogorov-Smirnov test (``use: "empirical"``) is never
+sampled from: the ``fitted`` sampler draws from the observed durations there.
 """
 
 from __future__ import annotations
@@ -40,6 +47,13 @@ from roll_cli.core.errors import LearningError, SpecError
 MAX_STEPS = 10_000
 SAMPLERS = ("empirical", "fitted")
 CHAINS = ("markov", "sequences")
+#: ``auto``: the chain recorded in the model by :func:`check_chains`.
+AUTO = "auto"
+#: Fewest ended observed activations for a calibration test (KS); below, it is refused.
+MIN_CALIBRATION_N = 5
+#: Folds and simulated activations per fold and chain of :func:`check_chains`.
+CHECK_FOLDS = 10
+CHECK_SIMULATIONS = 1000
 
 
 @dataclass
@@ -50,6 +64,8 @@ class _Sim:
     sampler: str
     chain: str = "markov"
     truncated: int = 0
+    #: ``(node, outcome)`` whose fit was rejected, sampled empirically instead (``fitted``).
+    fallbacks: set[tuple[str, str]] = field(default_factory=set)
     _cum: dict[int, tuple[list[str], list[float]]] = field(default_factory=dict)
     _buf: dict[tuple[str, str], list[float]] = field(default_factory=dict)
 
@@ -71,11 +87,12 @@ class _Sim:
 
     def duration(self, nd: Mapping[str, Any], category: str) -> float:
         dm = (nd.get("duration_by_outcome") or {}).get(category) or nd["duration"]
-        if self.sampler == "fitted" and dm.get("fit"):
-            return self._fitted(nd["path"], category, dm["fit"])
-        xs = dm.get("samples")
-        if not xs:
-            xs = nd["duration"].get("samples")
+        fit = dm.get("fit")
+        xs = dm.get("samples") or nd["duration"].get("samples")
+        if self.sampler == "fitted" and fit:
+            if fit.get("use", "fit") == "fit" or not xs:  # a rejected fit only where nothing else is left
+                return self._fitted(nd["path"], category, fit)
+            self.fallbacks.add((nd["path"], category))
         if not xs:
             if dm.get("fit"):
                 return self._fitted(nd["path"], category, dm["fit"])
@@ -141,7 +158,7 @@ class _Sim:
 
 
 def simulate(model: Mapping[str, Any], runs: int, *, seed: int = 0, sampler: str = "empirical",
-             node: str | None = None, chain: str = "markov") -> dict[str, Any]:
+             node: str | None = None, chain: str = AUTO) -> dict[str, Any]:
     """Sample ``runs`` activations of the model's root (or of ``node``).
 
     Args:
@@ -152,13 +169,16 @@ def simulate(model: Mapping[str, Any], runs: int, *, seed: int = 0, sampler: str
             draws, ``numpy`` for draws from fitted families).
         sampler: ``empirical`` or ``fitted`` (see the module docstring).
         node: Simulate this node instead of the root.
-        chain: ``markov`` or ``sequences`` (see the module docstring); ``sequences``
-            needs a model learnt with its samples kept (a composite node without
-            sequences is a SpecError).
+        chain: ``markov``, ``sequences`` or ``auto`` (see the module docstring);
+            ``sequences`` needs a model learnt with its samples kept (a composite node
+            without sequences is a SpecError).
 
     Returns:
-        ``{"node", "runs", "seed", "sampler", "duration": summary, "failure_rate",
-        "outcomes", "truncated", "durations"}`` (``durations``: the sampled values).
+        ``{"node", "runs", "seed", "sampler", "chain", "chain_reason", "duration":
+        summary, "failure_rate", "outcomes", "truncated", "fit_fallbacks",
+        "durations"}`` (``durations``: the sampled values; ``fit_fallbacks``: the
+        ``node (outcome)`` whose rejected fit the ``fitted`` sampler replaced by the
+        observed durations).
 
     Raises:
         SpecError: unknown sampler or node; LearningError: runs < 1 or nothing to sample.
@@ -167,8 +187,9 @@ def simulate(model: Mapping[str, Any], runs: int, *, seed: int = 0, sampler: str
 
     if sampler not in SAMPLERS:
         raise SpecError(f"unknown sampler {sampler!r} (use {' or '.join(SAMPLERS)})")
-    if chain not in CHAINS:
-        raise SpecError(f"unknown chain {chain!r} (use {' or '.join(CHAINS)})")
+    if chain not in (*CHAINS, AUTO):
+        raise SpecError(f"unknown chain {chain!r} (use {', '.join(CHAINS)} or {AUTO})")
+    chain, reason = _resolve_chain(model, chain)
     if runs < 1:
         raise LearningError("--runs must be at least 1")
     path = node or model["automaton"]
@@ -194,12 +215,24 @@ def simulate(model: Mapping[str, Any], runs: int, *, seed: int = 0, sampler: str
         "seed": seed,
         "sampler": sampler,
         "chain": chain,
+        "chain_reason": reason,
         "duration": stats.summary(durs),
         "failure_rate": fails / runs,
         "outcomes": {k: v / runs for k, v in sorted(cats.items(), key=lambda kv: -kv[1])},
         "truncated": sim.truncated,
+        "fit_fallbacks": [f"{p} ({c})" for p, c in sorted(sim.fallbacks)],
         "durations": durs,
     }
+
+
+def _resolve_chain(model: Mapping[str, Any], chain: str) -> tuple[str, str]:
+    """The chain to walk and why (``auto``: the one the model's check chose)."""
+    if chain != AUTO:
+        return chain, "given"
+    rec = model.get("chain")
+    if isinstance(rec, Mapping) and rec.get("default") in CHAINS:
+        return str(rec["default"]), str(rec.get("reason") or "the model's chain check")
+    return "markov", "the model records no chain check (learnt before it existed): markov; learn it again"
 
 
 def calibration(predicted: Mapping[str, Any], observed_durations: Sequence[float],
@@ -212,9 +245,14 @@ def calibration(predicted: Mapping[str, Any], observed_durations: Sequence[float
         observed_categories: Outcome categories of all observed activations.
 
     Returns:
-        Predicted and observed mean, quantiles and failure rate, their differences, the
-        share of observed durations inside the predicted 5-95 % interval (``coverage_90``,
-        0.9 when calibrated) and a two-sample Kolmogorov-Smirnov test.
+        Predicted and observed mean, sd, quantiles and failure rate, their differences,
+        ``sd_ratio`` (predicted / observed sd), the share of observed durations inside
+        the predicted 5-95 % interval (``coverage_90``, 0.9 when calibrated, over
+        ``calibration_n`` ended activations) and a two-sample Kolmogorov-Smirnov test.
+        With fewer than :data:`MIN_CALIBRATION_N` ended activations the KS test is
+        refused (``ks_statistic``/``ks_pvalue`` null), ``calibration_tested`` is false
+        and ``calibration_warning`` says why: two runs inside a wide interval say
+        nothing about its width.
 
     Raises:
         LearningError: nothing was observed.
@@ -228,7 +266,9 @@ def calibration(predicted: Mapping[str, Any], observed_durations: Sequence[float
     fr_obs = sum(1 for c in observed_categories if is_failure(c)) / max(len(observed_categories), 1)
     lo, hi = pred["quantiles"]["0.05"], pred["quantiles"]["0.95"]
     coverage = sum(1 for x in observed_durations if lo <= x <= hi) / len(observed_durations)
-    ks = sst.ks_2samp(predicted["durations"], observed_durations)
+    n = len(observed_durations)
+    tested = n >= MIN_CALIBRATION_N
+    ks = sst.ks_2samp(predicted["durations"], observed_durations) if tested else None
     return {
         "predicted": {"mean": pred["mean"], "sd": pred["sd"], "quantiles": pred["quantiles"],
                       "failure_rate": predicted["failure_rate"], "n": predicted["runs"]},
@@ -238,7 +278,94 @@ def calibration(predicted: Mapping[str, Any], observed_durations: Sequence[float
         "mean_relative_error": (pred["mean"] - obs["mean"]) / obs["mean"] if obs["mean"] else None,
         "quantile_error": {q: pred["quantiles"][q] - obs["quantiles"][q] for q in pred["quantiles"]},
         "failure_rate_error": predicted["failure_rate"] - fr_obs,
+        "sd_ratio": pred["sd"] / obs["sd"] if obs["sd"] else None,
         "coverage_90": coverage,
-        "ks_statistic": float(ks.statistic),
-        "ks_pvalue": float(ks.pvalue),
+        "calibration_n": n,
+        "calibration_tested": tested,
+        "calibration_warning": None if tested else (
+            f"n = {n}: too few runs to test calibration (at least {MIN_CALIBRATION_N} ended activations; "
+            f"KS not computed, the coverage of {n} says little)"),
+        "ks_statistic": float(ks.statistic) if ks is not None else None,
+        "ks_pvalue": float(ks.pvalue) if ks is not None else None,
     }
+
+
+def crps(samples: Sequence[float], ys: Sequence[float]) -> list[float]:
+    """The continuous ranked probability score of each observation in ``ys`` under the
+    empirical distribution of ``samples`` (``E|X - y| - E|X - X'| / 2``; lower is better,
+    in the unit of the values; a proper score, meaningful for a single observation)."""
+    import numpy as np
+
+    x = np.sort(np.asarray(samples, dtype=float))
+    m = x.size
+    spread = 2.0 * float(np.sum((2 * np.arange(m) - m + 1) * x)) / (m * m)
+    y = np.asarray(ys, dtype=float)
+    # E|X - y| from the sorted samples: below y they sum to c[k], above to total - c[k]
+    c = np.concatenate(([0.0], np.cumsum(x)))
+    k = np.searchsorted(x, y, side="right")
+    mean_abs = (k * y - c[k] + (c[m] - c[k]) - (m - k) * y) / m
+    return [float(v) - 0.5 * spread for v in mean_abs]
+
+
+def check_chains(roots: Sequence[Any], automaton: str, *, folds: int = CHECK_FOLDS,
+                 simulations: int = CHECK_SIMULATIONS, seed: int = 0) -> dict[str, Any]:
+    """Choose the default chain of a model by a calibration check on held-out runs.
+
+    The held-out units are runs (activations when the roots come from one run or carry
+    no run id), split into at most ``folds`` folds. For each fold a model is learnt from
+    the other folds (without fits) and both chains simulate ``simulations`` activations
+    of the root; each held-out ended activation scores its duration by :func:`crps`
+    and by whether it falls inside the predicted 5-95 % interval. The chain with the
+    lower mean CRPS is the default (``markov`` on a tie: the PHHA proper).
+
+    Returns:
+        ``{"default", "checked", "reason", "method", "units", "folds", "n", "crps":
+        {chain: mean}, "coverage_90": {chain: share}}``; ``checked`` false (and
+        ``default`` ``markov``) when no node has child modes (both chains are the same)
+        (``default`` ``sequences``) when there is only one activation.
+    """
+    from roll_cli.behaviour.model import learn_phha
+
+    def unchecked(default: str, reason: str) -> dict[str, Any]:
+        return {"default": default, "checked": False, "reason": reason}
+
+    if not any(a.children for a in roots):
+        return unchecked("markov", "no node with child modes: both chains are the same")
+    run_ids = {getattr(a, "run_id", None) for a in roots}
+    by_run = None not in run_ids and len(run_ids) >= 2
+    keys = sorted(run_ids) if by_run else list(range(len(roots)))
+    if len(keys) < 2:
+        return unchecked("sequences", "one activation: no held-out check is possible; sequences replays it "
+                                      "(the first-order chain would invent mode orders never seen)")
+    k = min(folds, len(keys))
+    fold_of = {key: i % k for i, key in enumerate(keys)}
+    units = [getattr(a, "run_id", None) if by_run else j for j, a in enumerate(roots)]
+    scores: dict[str, list[float]] = {c: [] for c in CHAINS}
+    inside: dict[str, list[bool]] = {c: [] for c in CHAINS}
+    for f in range(k):
+        train = [a for a, u in zip(roots, units, strict=True) if fold_of[u] != f]
+        held = [a for a, u in zip(roots, units, strict=True) if fold_of[u] == f and a.t_end is not None]
+        if not held:
+            continue
+        model = learn_phha(train, automaton, fits=False, check_chain=False)
+        try:
+            sims = {c: simulate(model, simulations, seed=seed + f, chain=c) for c in CHAINS}
+        except LearningError:  # a fold whose training part has no duration to sample
+            continue
+        ys = [float(a.t_end) - float(a.t_begin) for a in held]
+        for c, sim in sims.items():
+            q = sim["duration"]["quantiles"]
+            scores[c].extend(crps(sim["durations"], ys))
+            inside[c].extend(q["0.05"] <= y <= q["0.95"] for y in ys)
+    n = min(len(v) for v in scores.values())
+    if n == 0:
+        return unchecked("sequences", "no held-out activation could be scored")
+    mean = {c: sum(v) / len(v) for c, v in scores.items()}
+    best = min(CHAINS, key=lambda c: (mean[c], c != "markov"))
+    what = "runs" if by_run else "activations"
+    return {"default": best, "checked": True,
+            "reason": f"held-out check: mean CRPS {mean[best]:.3g} s ({best}) vs "
+                      + ", ".join(f"{mean[c]:.3g} s ({c})" for c in CHAINS if c != best)
+                      + f" over {n} activations of {len(keys)} {what} in {k} folds",
+            "method": "leave-fold-out CRPS of the root duration", "units": what, "folds": k, "n": n,
+            "crps": mean, "coverage_90": {c: sum(v) / len(v) for c, v in inside.items() if v}}

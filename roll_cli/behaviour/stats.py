@@ -19,6 +19,10 @@ FAMILIES: tuple[str, ...] = ("lognorm", "gamma", "weibull_min", "norm")
 
 _FAMILY_LABEL = {"lognorm": "lognormal", "gamma": "gamma", "weibull_min": "weibull", "norm": "normal"}
 
+#: A fit whose own Kolmogorov-Smirnov p-value is below this is *rejected*: it is kept in
+#: the model (marked), never chosen over an accepted family, and never sampled from.
+FIT_REJECT_P = 0.05
+
 
 def quantile(xs: Sequence[float], q: float) -> float:
     """The ``q`` quantile of ``xs`` by linear interpolation (numpy's default)."""
@@ -49,16 +53,20 @@ def summary(xs: Sequence[float]) -> dict[str, Any]:
 
 
 def fit_duration(xs: Sequence[float]) -> dict[str, Any] | None:
-    """Fit the :data:`FAMILIES` by maximum likelihood and keep the one with the lowest AIC.
+    """Fit the :data:`FAMILIES` by maximum likelihood and keep the one with the lowest AIC
+    among those their own Kolmogorov-Smirnov test does not reject.
 
     Families with location 0 (lognormal, gamma, Weibull) are only tried when every value
-    is positive. Goodness of fit: the Kolmogorov-Smirnov statistic and p-value of the
-    chosen fit (the p-value is optimistic, as the parameters were estimated from the same
-    data).
+    is positive. Goodness of fit: the Kolmogorov-Smirnov statistic and p-value of each
+    fit (optimistic, as the parameters were estimated from the same data: a rejection at
+    p < :data:`FIT_REJECT_P` is therefore a clear one). When every family is rejected,
+    the lowest-AIC one is returned with ``rejected: true`` and ``use: "empirical"``: the
+    fitted sampler then draws from the observed durations instead.
 
     Returns:
-        ``{"family", "scipy", "params", "ks_statistic", "ks_pvalue", "aic", "candidates"}``,
-        or ``None`` when there are fewer than 3 values or they are all equal.
+        ``{"family", "scipy", "params", "ks_statistic", "ks_pvalue", "aic", "rejected",
+        "use", "candidates"}`` (each candidate with ``rejected``), or ``None`` when there
+        are fewer than 3 values or they are all equal.
     """
     import numpy as np
     from scipy import stats
@@ -88,12 +96,15 @@ def fit_duration(xs: Sequence[float]) -> dict[str, Any] | None:
             "ks_statistic": float(ks.statistic),
             "ks_pvalue": float(ks.pvalue),
             "aic": 2 * k - 2 * ll,
+            "rejected": bool(ks.pvalue < FIT_REJECT_P),
         })
     if not cands:
         return None
     cands.sort(key=lambda c: c["aic"])
-    best = dict(cands[0])
-    best["candidates"] = [{"family": c["family"], "aic": c["aic"], "ks_pvalue": c["ks_pvalue"]} for c in cands]
+    best = dict(next((c for c in cands if not c["rejected"]), cands[0]))
+    best["use"] = "empirical" if best["rejected"] else "fit"
+    best["candidates"] = [{"family": c["family"], "aic": c["aic"], "ks_pvalue": c["ks_pvalue"],
+                           "rejected": c["rejected"]} for c in cands]
     return best
 
 

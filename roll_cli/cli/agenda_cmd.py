@@ -62,6 +62,11 @@ def agenda(
                   f"{_s(a['median_duration'])} / {_s(b['median_duration'])}",
                   f"{f.evidence['strongest']} ({f.direction})", f"{f.strength:.2g}")
     console.print(t)
+    if result.identical_runs:
+        dropped = sum(len(v) for v in result.identical_runs.values())
+        console.print(f"note: {dropped} run(s) identical to another (plan, world, seed, arguments) counted once: "
+                      + "; ".join(f"run {k} stands for {', '.join(map(str, v))}" for k, v in sorted(result.identical_runs.items())),
+                      markup=False, soft_wrap=True)
     for f in result.findings:
         console.print(f"{f.rank}. {f.task} in {f.context} ({f.direction}): record with task-path "
                       f"{', '.join(f.anchor.splitlines())}", soft_wrap=True, markup=False)

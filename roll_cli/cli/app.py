@@ -45,17 +45,16 @@ app.add_typer(experiment_app, name="experiment")
 
 
 def _mount_store() -> None:
+    """``roll store``; its module imports SQLAlchemy and the stages only inside the commands.
+    An ImportError here is a broken install and must show (it is not swallowed)."""
     from roll_cli.cli.store_cmd import store_app
 
     app.add_typer(store_app, name="store", help="Inspect, export, prune and migrate the experience store.")
 
 
-try:
-    _mount_store()
-except ImportError:  # pragma: no cover - only while the store CLI is missing
-    pass
+_mount_store()
 
-WorldOpt = Annotated[str | None, typer.Option("--world", help="A world shipped with roll by name (kitchen, the default; kitchen_small; toy), or a path to a world layout file.")]
+WorldOpt = Annotated[str | None, typer.Option("--world", help="A registered world by name (kitchen, the default; kitchen_small; toy; a plug-in's: see roll world list), or a path to a kitchen layout file.")]
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the (first) run.")]
 PlanNameOpt = Annotated[str | None, typer.Option("--plan-name", help="Plan to run (default: the file's first plan).")]
 ArgsOpt = Annotated[str | None, typer.Option("--args", help="Plan arguments as a YAML mapping, e.g. '{n: 30}'.")]
@@ -135,14 +134,13 @@ def collect(
                                on_run=lambda r: advance(1, str(r.summary.status)), lock_timeout=wait,
                                on_start=lambda: advance(0))
     if json_out:
+        print_warnings(result.warnings, limit=len(result.warnings))  # on stderr, with --json too
         print_json(result.to_json())
         return
     console.print(collect_table(result.counts()))
-    print_warnings([e for r in result.runs for e in r.summary.listener_errors])
-    for target in result.unknown_targets:
-        console.print(f"[yellow]note:[/] no plan or primitive {escape(repr(target))} in {escape(str(plan))}: "
-                      "automata anchored on it record nothing")
-    ok = sum(1 for r in result.runs if r.summary.status == RunStatus.SUCCEEDED)
+    print_warnings(result.warnings, limit=len(result.warnings))  # each with its file and line
+    print_warnings(result.listener_errors())
+    ok = result.succeeded
     console.print(f"{len(result.runs)} run(s), {ok} succeeded; stored in {escape(store_url(store))}")
 
 
@@ -288,7 +286,7 @@ def spec_validate(
     (names, expressions, references). Every file is checked; exit 2 if one is invalid."""
     from rich.text import Text
 
-    from roll_cli.cli.render import console, err_console
+    from roll_cli.cli.render import console, err_console, print_warnings
     from roll_cli.core.errors import USER_ERROR_EXIT
     from roll_cli.stages.specs import check_file
 
@@ -300,6 +298,7 @@ def spec_validate(
         for r in results:
             if r["ok"]:
                 console.print(f"[green]ok[/] {escape(r['file'])} ({r['kind']})")
+                print_warnings(r["warnings"], limit=len(r["warnings"]))
             else:
                 err_console.print(Text.assemble(("error:", "bold red"), " ", r["error"]), soft_wrap=True, emoji=False)
     if not all(r["ok"] for r in results):
@@ -347,6 +346,33 @@ def world_show(
         print_json(drawn.to_json())
     else:
         typer.echo(f"wrote {drawn.out}")
+
+
+@world_app.command("list")
+@user_errors
+def world_list(json_out: JsonOpt = False) -> None:
+    """List the registered worlds (entry-point group roll.worlds) with their fluents and primitives (--json: with the fluents' types)."""
+    from roll_cli.stages.specs import list_worlds
+
+    rows = list_worlds()
+    if json_out:
+        print_json([r.to_json() for r in rows])
+        return
+    from rich.table import Table
+
+    from roll_cli.cli.render import console
+
+    table = Table(title="registered worlds", show_lines=True)
+    for col in ("world", "from", "fluents", "primitives"):
+        table.add_column(col, overflow="fold")
+    for r in rows:
+        if r.error is not None:
+            table.add_row(escape(r.name), escape(r.entry_point), f"[red]error:[/] {escape(r.error)}", "")
+            continue
+        fluents = ", ".join(sorted(r.fluents))  # their types: --json
+        table.add_row(escape(r.name) + (f"\n[dim]{escape(r.doc)}[/]" if r.doc else ""),
+                      escape(r.distribution or r.entry_point), escape(fluents), escape(", ".join(r.primitives)))
+    console.print(table)
 
 
 def _mount_behaviour() -> None:
@@ -398,8 +424,24 @@ def init(
 
 
 def main() -> None:
-    """Console-script entry point."""
-    app()
+    """Console-script entry point. A warning roll itself issues (a deprecated key in a
+    world file, say) is one ``warning:`` line on stderr, like every other warning."""
+    import warnings
+
+    default_show = warnings.showwarning
+
+    def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+             file: Any = None, line: str | None = None) -> None:
+        if Path(filename).resolve().is_relative_to(Path(__file__).resolve().parents[1]):
+            from roll_cli.cli.render import print_warnings
+
+            print_warnings([str(message)])
+        else:  # a library's warning keeps Python's form
+            default_show(message, category, filename, lineno, file, line)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show  # restored when the command ends
+        app()
 
 
 if __name__ == "__main__":

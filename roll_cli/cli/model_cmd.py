@@ -32,19 +32,26 @@ model_app = typer.Typer(
 def _node_table(model: dict[str, Any]) -> Any:
     from rich.table import Table
 
+
     t = Table(title=f"PHHA of {model['automaton']} ({model['activations']} activations, {model['runs']} runs)")
     for c in ("node", "n", "fail", "outcomes", "mean s", "sd", "median", "p95", "fit (KS p)"):
         t.add_column(c, justify="left" if c in ("node", "outcomes", "fit (KS p)") else "right")
     for path, nd in model["nodes"].items():
         d = nd["duration"]
-        fit = d.get("fit")
         outs = ", ".join(f"{k} {v['p']:.2f}" for k, v in list(nd["outcomes"].items())[:3])
         q = d.get("quantiles", {})
         t.add_row(path, str(nd["n"]), f"{nd['failure_rate']:.2f}", outs,
                   *(f"{v:.2f}" if isinstance(v, float) else "-" for v in (d.get("mean"), d.get("sd"), q.get("0.5"),
                                                                          q.get("0.95"))),
-                  f"{fit['family']} ({fit['ks_pvalue']:.2f})" if fit else "-")
+                  _fit_cell(d.get("fit")))
     return t
+
+
+def _fit_cell(fit: dict[str, Any] | None) -> str:
+    """The family and KS p of a duration fit; ``rejected`` when its own KS test rejects it."""
+    if not fit:
+        return "-"
+    return f"{fit['family']} ({fit['ks_pvalue']:.2f})" + (" rejected" if fit.get("rejected") else "")
 
 
 def _transition_table(model: dict[str, Any]) -> Any:
@@ -85,6 +92,13 @@ def model(
         print_json(result.to_json())
         return
     console.print(_node_table(result.model))
+    rejected = [p for p, nd in result.model["nodes"].items() if (nd["duration"].get("fit") or {}).get("rejected")]
+    if rejected:
+        console.print("fits rejected by their own KS test (the fitted sampler draws the observed durations): "
+                      + ", ".join(rejected), markup=False, soft_wrap=True)
+    rec = result.model.get("chain") or {}
+    if rec:
+        console.print(f"default chain {rec['default']}: {rec['reason']}", markup=False, soft_wrap=True)
     if any(nd.get("transitions") for nd in result.model["nodes"].values()):
         console.print(_transition_table(result.model))
     for cond in result.model["conditions"]:
@@ -114,8 +128,9 @@ def simulate(
     seed: Annotated[int, typer.Option("--seed", help="Seed of the sampler (and of the first real run).")] = 0,
     sampler: Annotated[Literal["empirical", "fitted"], typer.Option(
         "--sampler", help="empirical (bootstrap) or fitted (parametric).")] = "empirical",
-    chain: Annotated[Literal["markov", "sequences"], typer.Option(
-        "--chain", help="markov (first-order transitions) or sequences (observed mode sequences).")] = "markov",
+    chain: Annotated[Literal["auto", "markov", "sequences"], typer.Option(
+        "--chain", help="auto (the model's held-out choice), markov (first-order transitions) "
+        "or sequences (observed mode sequences).")] = "auto",
     compare: Annotated[Path | None, typer.Option("--compare", help="Run this plan file --runs times and compare.")] = None,
     plan_name: Annotated[str | None, typer.Option("--plan-name", help="Plan in the --compare file.")] = None,
     args: Annotated[str | None, typer.Option("--args", help="Plan arguments for --compare, e.g. '{n: 10}'.")] = None,
@@ -143,6 +158,7 @@ def simulate(
             *((f"quantile {q}", f"{v:.3f}") for q, v in d["quantiles"].items()),
             ("failure rate", f"{res['failure_rate']:.3f}"),
             ("outcomes", ", ".join(f"{k} {v:.3f}" for k, v in res["outcomes"].items()))]))
+        _chain_notes(res)
         return
     from roll_cli.stages.model import compare as stage
     from roll_cli.stages.session import parse_args_yaml
@@ -165,5 +181,21 @@ def simulate(
     for name, a, b in rows:
         t.add_row(name, f"{a:.3f}" if isinstance(a, float) else str(a), f"{b:.3f}" if isinstance(b, float) else str(b))
     console.print(t)
-    console.print(f"relative error of the mean {res['mean_relative_error']:+.1%}; 90 % interval coverage "
-                  f"{res['coverage_90']:.2f}; KS p = {res['ks_pvalue']:.3f}")
+    n = res["calibration_n"]
+    if res["calibration_tested"]:
+        console.print(f"relative error of the mean {res['mean_relative_error']:+.1%}; 90 % interval coverage "
+                      f"{res['coverage_90']:.2f} (n = {n}); KS p = {res['ks_pvalue']:.3f} (n = {n})", markup=False)
+    else:
+        console.print(f"relative error of the mean {res['mean_relative_error']:+.1%}; calibration NOT tested: "
+                      f"{res['calibration_warning']}", markup=False)
+    _chain_notes(res)
+
+
+def _chain_notes(res: dict[str, Any]) -> None:
+    """The chain simulated and why, and the fits the fitted sampler did not trust."""
+    from roll_cli.cli.render import console
+
+    console.print(f"chain {res['chain']}: {res['chain_reason']}", markup=False, soft_wrap=True)
+    if res.get("fit_fallbacks"):
+        console.print("fits rejected by their own KS test, sampled from the observed durations: "
+                      + ", ".join(res["fit_fallbacks"]), markup=False, soft_wrap=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
 from rich.progress import (
@@ -18,8 +18,11 @@ from rich.progress import (
 from rich.table import Table
 from rich.tree import Tree
 
-from roll_cli.core.records import RunInfo, TaskBegan, Tick
+from roll_cli.core.records import RunInfo, RunSummary, TaskBegan, Tick
 from roll_cli.plan.listener import PlanListener
+
+if TYPE_CHECKING:
+    from roll_cli.stages.run import RunResult
 
 console = Console(highlight=False)
 err_console = Console(stderr=True, highlight=False)
@@ -126,7 +129,7 @@ def tasks_tree(title: str, tasks: Sequence[Any], *, omitted: int = 0, more_hint:
     return tree
 
 
-def task_tree(summary: Any, *, limit: int | None = None, run_id: int | None = None) -> Tree:
+def task_tree(summary: RunSummary, *, limit: int | None = None, run_id: int | None = None) -> Tree:
     """The task tree of a run (``roll run``): every task it counts, plans and primitives
     bold, control constructs dim; past ``limit`` tasks the rest are counted."""
     from rich.markup import escape
@@ -139,7 +142,7 @@ def task_tree(summary: Any, *, limit: int | None = None, run_id: int | None = No
     return tasks_tree(title, tasks[:limit], omitted=max(0, len(tasks) - limit), more_hint=hint)
 
 
-def run_report(result: Any) -> list[str]:
+def run_report(result: RunResult) -> list[str]:
     """What ``roll run`` computed, below its task tree: the plan's result, the model
     versions that answered its learned functions, and what was stored with the run
     (rich markup)."""
@@ -159,7 +162,7 @@ def run_report(result: Any) -> list[str]:
     return lines
 
 
-def run_failure(summary: Any) -> str:
+def run_failure(summary: RunSummary) -> str:
     """The one line a failed run prints on stderr: its failure class and message, and the
     task that failed."""
     failed = [t for t in summary.tasks if str(t.status) == "failed" and t.failure_class]

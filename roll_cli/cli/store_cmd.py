@@ -84,27 +84,37 @@ def upgrade_cmd(store: StoreOpt = None, lock_wait: LockTimeoutOpt = None, json_o
 @store_app.command("runs")
 @user_errors
 def runs_cmd(store: StoreOpt = None, lock_wait: LockTimeoutOpt = None,
-             limit: Annotated[int | None, typer.Option("--limit", "-n", help="Show only the newest N runs.")] = None,
+             limit: Annotated[int | None, typer.Option(
+                 "--limit", "-n", min=1, help="Show the newest N runs (default 50).")] = None,
+             show_all: Annotated[bool, typer.Option("--all", help="Show every run (no limit).")] = False,
              json_out: JsonOpt = False) -> None:
-    """List runs, newest first, with the command that made each; cut-off runs show as
-    incomplete."""
+    """List runs, newest first (the newest 50 unless --limit or --all), with the command
+    that made each; cut-off runs show as incomplete."""
     from roll_cli.stages import store_admin
 
-    rows = store_admin.list_runs(store_url(store), limit=limit, lock_timeout=lock_timeout(lock_wait))
+    if show_all and limit is not None:
+        raise SpecError("give --limit N or --all, not both")
+    n = None if show_all else (limit if limit is not None else store_admin.RUNS_LIMIT)
+    rows, total = store_admin.list_runs_counted(store_url(store), limit=n, lock_timeout=lock_timeout(lock_wait))
     if json_out:
         print_json([r.to_json() for r in rows])
         return
-    _console().print(runs_table(rows))
+    con = _console()
+    con.print(runs_table(rows, total=total))
+    if total > len(rows):
+        con.print(f"[dim]… {total - len(rows)} older runs (--limit N, --all)[/]")
 
 
-def runs_table(rows: Any) -> Any:
+def runs_table(rows: Any, total: int | None = None) -> Any:
     """``roll store runs`` as a table that wraps, never cuts, at 80 columns: the start
     time wraps after its date, long plan names fold (``roll store show`` has the end
-    time, the host and the failure)."""
+    time, the host and the failure). ``total``: the store's number of runs, when only
+    the newest are shown."""
     from rich import box
     from rich.table import Table
 
-    t = Table(title=f"runs ({len(rows)})", box=box.SIMPLE_HEAD, padding=(0, 1), collapse_padding=True,
+    shown = f"newest {len(rows)} of {total}" if total is not None and total > len(rows) else str(len(rows))
+    t = Table(title=f"runs ({shown})", box=box.SIMPLE_HEAD, padding=(0, 1), collapse_padding=True,
               pad_edge=False, caption="exp.: experiences stored with the run", caption_justify="left")
     right = {"id", "seed", "sim s", "exp."}
     widths = {"status": len("incomplete"), "command": len("experiment"), "started (UTC)": len("2026-12-15"),
@@ -169,6 +179,9 @@ def show_cmd(ref: Annotated[str, typer.Argument(metavar="RUN_OR_EXPERIENCE",
         for a, n in shown.experience_counts:
             t.add_row(f"experiences {escape(a)}", str(n))
         con.print(t)
+        if r.tasks_dropped is not None:
+            con.print(f"[dim]task tree dropped {_ts(r.tasks_dropped)} UTC (roll store prune --drop-task-trees); "
+                      "the experiences are kept[/]")
         if shown.tasks:
             con.print(tasks_tree(f"task tree of run {r.id}", shown.tasks, omitted=shown.tasks_omitted,
                                  more_hint=" (--limit, --all)"))
@@ -229,7 +242,7 @@ def stats_cmd(store: StoreOpt = None, lock_wait: LockTimeoutOpt = None, json_out
     t = Table(title=f"store {st.url} ({st.backend}, schema {st.revision})", show_header=False)
     t.add_column("what", style="bold")
     t.add_column("count", justify="right")
-    for k in ("runs", "runs_incomplete", "experiences", "data_values", "specs", "abstract_rows", "models",
+    for k in ("runs", "runs_incomplete", "tasks", "experiences", "data_values", "specs", "abstract_rows", "models",
               "evaluations"):
         t.add_row(k.replace("_", " "), str(getattr(st, k)))
     con = _console()
@@ -285,13 +298,33 @@ def prune_cmd(older_than: Annotated[str | None, typer.Option("--older-than", hel
               keep_last: Annotated[int | None, typer.Option("--keep-last", help="Keep the newest N activations.")] = None,
               automaton: Annotated[str | None, typer.Option("--automaton", "-a",
                                                             help="Only this automaton (default: the root activations of all).")] = None,
+              models_keep: Annotated[int | None, typer.Option(
+                  "--models-keep", min=1,
+                  help="Remove model versions but the newest K of each model, pinned ones and evaluated ones.")] = None,
+              model_name: Annotated[str | None, typer.Option(
+                  "--model", help="With --models-keep: only this model's versions.")] = None,
+              drop_task_trees: Annotated[bool, typer.Option(
+                  "--drop-task-trees",
+                  help="Remove the task trees of runs that ended --older-than ago; keep their experiences.")] = False,
               store: StoreOpt = None, lock_wait: LockTimeoutOpt = None, json_out: JsonOpt = False) -> None:
-    """Remove old activations with their children and data (one transaction)."""
+    """Remove old activations with their children and data, old model versions
+    (--models-keep) or old runs' task trees (--drop-task-trees); each in one transaction."""
     from roll_cli.stages import store_admin
 
-    n = store_admin.prune(store_url(store), older_than=older_than, keep_last=keep_last, automaton=automaton,
-                          lock_timeout=lock_timeout(lock_wait))
+    res = store_admin.prune_all(store_url(store), older_than=older_than, keep_last=keep_last, automaton=automaton,
+                                models_keep=models_keep, model=model_name, drop_task_trees=drop_task_trees,
+                                lock_timeout=lock_timeout(lock_wait))
     if json_out:
-        print_json({"removed": n})
+        print_json(res)
         return
-    _console().print(f"removed {n} experiences")
+    con = _console()
+    if "removed" in res:
+        con.print(f"removed {res['removed']} experiences")
+    if "models_removed" in res:
+        gone = res["models_removed"]
+        listed = ", ".join(f"{escape(m['name'])} v{m['version']}" for m in gone[:10])
+        more = f", … {len(gone) - 10} more" if len(gone) > 10 else ""
+        con.print(f"removed {len(gone)} model versions" + (f": {listed}{more}" if gone else ""))
+    if "task_trees_dropped" in res:
+        d = res["task_trees_dropped"]
+        con.print(f"dropped the task trees of {d['runs']} runs ({d['tasks']} task rows); their experiences are kept")

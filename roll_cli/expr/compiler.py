@@ -18,6 +18,11 @@ the expression; sizes of results and exponents are bounded too: every operator c
 size of its result before computing it (``bit_length(a) * b`` for an integer power), and a
 float power that overflows is an error. Shifts are not in the language. A constant part
 that folds to inf or nan is refused at load time.
+
+Length: a little over the ~500 lines of the rule, on purpose: the whitelist of the
+language is the set of ``c_<node>`` methods of one compiler class, each next to the size
+and type checks it applies, and it is read (and reviewed for safety) as one piece. The
+functions of the language are elsewhere (:mod:`roll_cli.expr.stdlib`).
 """
 
 from __future__ import annotations
@@ -106,14 +111,12 @@ class Compiled:
         names: The bare names it reads.
         calls: The function names it calls, with their literal first arguments
             (``("fluent", "robot")``); used for static checks and dependency analysis.
-        constant: True if it depends on nothing (it was folded at compile time).
     """
 
     source: str
     fn: Evaluator
     names: frozenset[str]
     calls: tuple[tuple[str, Any], ...]
-    constant: bool = False
     file: str | None = None
     line: int | None = None
 
@@ -488,7 +491,7 @@ def compile_expr(source: Any, env: ExprEnv, *, file: str | None = None, line: in
         if isinstance(source, float) and not math.isfinite(source):  # YAML's .inf and .nan
             raise ExpressionError(_nonfinite_message(source), file=file, line=line)
         v = source
-        return Compiled(str(source), lambda _ctx: v, frozenset(), (), True, file, line)
+        return Compiled(str(source), lambda _ctx: v, frozenset(), (), file, line)
     if not isinstance(source, str):
         raise ExpressionError(f"expected an expression (text), got {type(source).__name__}", file=file, line=line)
     if len(source) > MAX_SOURCE:
@@ -509,7 +512,7 @@ def compile_expr(source: Any, env: ExprEnv, *, file: str | None = None, line: in
         raise ExpressionError(f"expression has {count} parts, more than {MAX_NODES}", file=file, line=line)
     c = _Compiler(env, text, file, line)
     try:
-        fn, const = c.compile(tree)
+        fn, _const = c.compile(tree)
     except RecursionError:
         raise ExpressionError("expression is nested too deeply", file=file, line=line) from None
-    return Compiled(text, fn, frozenset(c.names), tuple(c.calls), const, file, line)
+    return Compiled(text, fn, frozenset(c.names), tuple(c.calls), file, line)

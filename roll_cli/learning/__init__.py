@@ -3,6 +3,7 @@ functions that plans call. Pure: the stages read and write the store and hand in
 abstraction's input conversion and a model source."""
 
 from roll_cli.learning.functions import (
+    ChangeTokenSource,
     LearnedFunction,
     ModelSource,
     NoModelError,
@@ -26,6 +27,7 @@ from roll_cli.learning.spec import LearningSpec, Output, load_learning_spec, par
 from roll_cli.learning.train import TaskKind, TrainedModel, feature_vector, recency_weights, train
 
 __all__ = [
+    "ChangeTokenSource",
     "InputConverter",
     "LearnedFunction",
     "LearningProblem",

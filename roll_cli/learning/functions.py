@@ -2,10 +2,18 @@
 
 A learned function takes the raw values a plan has (poses, flags), converts them into
 features with the abstraction's compiled feature expressions, and predicts with the
-newest model version of its problem. It asks its :class:`ModelSource` for the newest
-version on every call (cheap), deserializes a version once and caches it, so a model
-trained while the robot works is used on the next call without a restart. Before any
-model exists it calls the named programmed fallback, or fails with ``no-model``.
+newest model version of its problem. A model trained while the robot works is used on
+the next call without a restart; before any model exists the function calls the named
+programmed fallback, or fails with ``no-model``.
+
+The warm call is O(1) in the number of stored versions: a source with a
+:meth:`ChangeTokenSource.change_token` (the store's) is asked for that number on every
+call, and only when it changed for the newest version number; only a new version's blob
+is read and deserialized (once; the model is cached per version). A source without a
+token (any other :class:`ModelSource`) is asked for the newest version on every call.
+Decision trees predict one sample through their public ``check_input=False`` path on
+the same float32 input their checked path would build (:func:`_fast_predictor`), so the
+call costs little more than the tree's own walk; the answers are identical.
 """
 
 from __future__ import annotations
@@ -44,6 +52,24 @@ class ModelSource(Protocol):
         ...
 
 
+@runtime_checkable
+class ChangeTokenSource(ModelSource, Protocol):
+    """A :class:`ModelSource` that can say cheaply whether anything may have changed."""
+
+    def change_token(self) -> int:
+        """A number that differs from the previous call's whenever a model may have been
+        stored since (false alarms allowed, misses never). Called on every function call
+        before anything else: keep it a few microseconds."""
+        ...
+
+
+#: A learned function's answer to "which model?": (version, estimator, fast predictor
+#: or ``None``), or ``None`` for "no model: use the fallback".
+_Found = tuple[int, Any, Any] | None
+#: The token a function has not seen yet (no source returns it: tokens are ints).
+_UNSEEN: object = object()
+
+
 class LearnedFunction:
     """The implementation behind a learned :class:`Function` (see the module docstring).
 
@@ -67,6 +93,12 @@ class LearnedFunction:
         #: Calls answered so far, by model version (``None``: by the fallback); one dict
         #: update per call (see :func:`learned_calls`).
         self.calls: dict[int | None, int] = {}
+        #: The source's change token (``None``: it has none) and the answer found at the
+        #: token last seen: while the token stays, the answer stays.
+        self._token = source.change_token if isinstance(source, ChangeTokenSource) else None
+        self._seen: object = _UNSEEN
+        self._found: _Found = None
+        self._fast: dict[int, Any] = {}
 
     def model(self) -> tuple[int, Any] | None:
         """The newest model as (version, estimator), or ``None`` if there is none.
@@ -74,6 +106,27 @@ class LearnedFunction:
         Raises:
             NoModelError: the stored model is refused (not skops, untrusted types).
         """
+        found = self._current()
+        return None if found is None else (found[0], found[1])
+
+    def _current(self) -> _Found:
+        """:meth:`model` with the fast predictor; asks the source only when its change
+        token moved (or on every call, when it has none)."""
+        token = self._token
+        if token is None:
+            return self._lookup()
+        try:
+            seen = token()  # before the lookup: a model stored meanwhile shows next time
+        except RollError as exc:
+            raise NoModelError(f"{self.problem.function}(): cannot read models of {self.problem.name!r}: "
+                               f"{exc}") from None
+        if seen == self._seen:
+            return self._found
+        found = self._lookup()
+        self._seen, self._found = seen, found  # only an answer is remembered, never a failure
+        return found
+
+    def _lookup(self) -> _Found:
         p = self.problem
         try:
             version = self.source.latest_version(p.name, p.code_hash)
@@ -97,11 +150,12 @@ class LearnedFunction:
                                    f"{why}") from None
             self._cache.clear()  # only the newest version is ever used again
             self._cache[version] = est
-        return version, est
+            self._fast = {version: _fast_predictor(p, est)}
+        return version, est, self._fast.get(version)
 
     def __call__(self, ctx: Any, *args: Any) -> Any:
         p = self.problem
-        found = self.model()
+        found = self._current()
         calls = self.calls
         if found is None:
             self.last_version = None
@@ -113,7 +167,7 @@ class LearnedFunction:
                                    f"yet{unbound}; run roll learn")
             calls[None] = calls.get(None, 0) + 1
             return fb.fn(ctx, *args) if fb.needs_ctx else fb.fn(*args)
-        version, est = found
+        version, est, fast = found
         self.last_version = version
         calls[version] = calls.get(version, 0) + 1
         feats = p.conversion.features(dict(zip(p.spec.params, args, strict=True)))
@@ -121,7 +175,55 @@ class LearnedFunction:
             x = [feature_vector(feats, p.spec.features)]
         except LearningError as exc:
             raise EvaluationError(f"{p.function}(): {exc.message}") from None
+        if fast is not None:
+            got = fast(x)
+            if got is not _SLOW:
+                return got
         return _output(p, est, x)[0]
+
+
+#: What a fast predictor returns when the checked path must answer instead.
+_SLOW: object = object()
+#: The largest finite float32: larger values would become infinite in the cast.
+_F32_MAX = 3.4028234663852886e38
+#: Estimator classes whose ``predict``/``predict_proba`` take ``check_input=False``.
+_CHECK_INPUT_FREE = frozenset({"sklearn.tree._classes.DecisionTreeRegressor",
+                               "sklearn.tree._classes.DecisionTreeClassifier"})
+
+
+def _fast_predictor(p: LearningProblem, est: Any) -> Any:
+    """A one-sample predictor for a single-output decision tree, or ``None``.
+
+    scikit-learn's checked ``predict`` costs ~10x the tree walk on one sample (input
+    validation). The fast path builds the input the checked path builds (float64, then
+    float32, C order), skips the check through the tree's public ``check_input=False``
+    and gives the same answer; input the check would treat specially (a non-finite
+    value, also one that overflows float32) returns :data:`_SLOW`, and the checked path
+    answers (or raises) as before. The feature count is checked once, here.
+    """
+    import numpy as np
+
+    cls = type(est)
+    if (f"{cls.__module__}.{cls.__qualname__}" not in _CHECK_INPUT_FREE or getattr(est, "n_outputs_", 0) != 1
+            or getattr(est, "n_features_in_", -1) != len(p.spec.features)):
+        return None
+    proba = p.spec.output is Output.PROBABILITY
+    if proba and not hasattr(est, "predict_proba"):
+        return None
+    f32, asarray, big = np.float32, np.asarray, _F32_MAX
+    run = est.predict_proba if proba else est.predict
+
+    def fast(x: list[list[float]]) -> Any:
+        for v in x[0]:
+            if not -big <= v <= big:  # NaN fails too
+                return _SLOW
+        out = run(asarray(x, dtype=float).astype(f32), check_input=False)
+        if proba:
+            return float(out[0, -1])
+        v = out[0]
+        return v.item() if hasattr(v, "item") else v
+
+    return fast
 
 
 def _output(p: LearningProblem, est: Any, X: list[list[float]]) -> list[Any]:

@@ -30,7 +30,21 @@ from roll_cli.core.errors import LearningError, SpecError
 
 _PATH_RE = re.compile(r"^sklearn(\.[A-Za-z_][A-Za-z0-9_]*)+$")
 
-#: scikit-learn helper types (not estimators) that models may contain.
+#: Gaussian-process kernels (not estimators): trusted in a model, and the only classes
+#: besides estimators that a learner's params may construct (``{class: ..., params: ...}``).
+TRUSTED_KERNEL_TYPES: frozenset[str] = frozenset({
+    "sklearn.gaussian_process.kernels.ConstantKernel",
+    "sklearn.gaussian_process.kernels.RBF",
+    "sklearn.gaussian_process.kernels.Matern",
+    "sklearn.gaussian_process.kernels.RationalQuadratic",
+    "sklearn.gaussian_process.kernels.DotProduct",
+    "sklearn.gaussian_process.kernels.WhiteKernel",
+    "sklearn.gaussian_process.kernels.Sum",
+    "sklearn.gaussian_process.kernels.Product",
+    "sklearn.gaussian_process.kernels.Exponentiation",
+})
+#: scikit-learn helper types (not estimators) that models may contain, by exact name
+#: (each is reviewed in docs/learning.md, "Trusted types").
 TRUSTED_SUPPORT_TYPES: frozenset[str] = frozenset({
     "sklearn.tree._tree.Tree",
     "sklearn._loss.loss.HalfSquaredError",
@@ -49,7 +63,26 @@ TRUSTED_SUPPORT_TYPES: frozenset[str] = frozenset({
     "sklearn.metrics._dist_metrics.EuclideanDistance64",
     "sklearn.dummy.DummyRegressor",
     "sklearn.dummy.DummyClassifier",
-})
+    # neural networks (MLPRegressor, MLPClassifier): the solver's state, plain Python
+    # objects holding arrays and floats (docs/learning.md, "Trusted types")
+    "sklearn.neural_network._stochastic_optimizers.AdamOptimizer",
+    "sklearn.neural_network._stochastic_optimizers.SGDOptimizer",
+    # HistGradientBoosting*: its trees (arrays of nodes and bitsets) and its losses
+    "sklearn.ensemble._hist_gradient_boosting.predictor.TreePredictor",
+    "sklearn._loss.loss.AbsoluteError",
+    "sklearn._loss.loss.PinballLoss",
+    "sklearn._loss.loss.HalfPoissonLoss",
+    "sklearn._loss.loss.HalfGammaLoss",
+    "sklearn._loss._loss.CyAbsoluteError",
+    "sklearn._loss._loss.CyPinballLoss",
+    "sklearn._loss._loss.CyHalfPoissonLoss",
+    "sklearn._loss._loss.CyHalfGammaLoss",
+    "sklearn._loss.link.LogLink",
+    # KNeighbors* with p=1, p>2 or metric=chebyshev (EuclideanDistance64 is above)
+    "sklearn.metrics._dist_metrics.ManhattanDistance64",
+    "sklearn.metrics._dist_metrics.ChebyshevDistance64",
+    "sklearn.metrics._dist_metrics.MinkowskiDistance64",
+}) | TRUSTED_KERNEL_TYPES
 #: Plain types that every model may contain.
 TRUSTED_PLAIN_TYPES: frozenset[str] = frozenset({
     "builtins.list", "builtins.dict", "builtins.tuple", "builtins.str", "builtins.int", "builtins.float",
@@ -58,6 +91,10 @@ TRUSTED_PLAIN_TYPES: frozenset[str] = frozenset({
     "numpy.bool_", "numpy.random._mt19937.MT19937", "numpy.random.mtrand.RandomState",
     "numpy.random.mtrand._rand", "numpy.random._pickle.__randomstate_ctor",
     "numpy.core.multiarray._reconstruct", "numpy._core.multiarray._reconstruct",
+    # HistGradientBoosting*: its seed (a numpy scalar) and feature-subsampling generator;
+    # skops rebuilds the generator's bit generator only from numpy's own bit generator
+    # classes and reports any other name as an untrusted type (refused here)
+    "numpy.uint64", "numpy.random._generator.Generator",
 })
 
 
@@ -215,20 +252,92 @@ def resolve_learner(path: str, *, file: str | None = None, line: int | None = No
 
 def make_learner(path: str, params: Mapping[str, Any], *, file: str | None = None, line: int | None = None) -> Any:
     """A fresh, unfitted estimator with ``params``, checked against the estimator's own
-    parameter constraints.
+    parameter constraints. A param may construct an object (see :func:`_build_param`):
+    ``steps: [[scale, {class: sklearn.preprocessing.StandardScaler}], [svr, {class:
+    sklearn.svm.SVR}]]`` for a ``Pipeline``, ``kernel: {class: ...RBF, params: {...}}``.
 
     Raises:
         SpecError: bad path (see :func:`resolve_learner`), unknown or invalid parameters.
     """
     cls = resolve_learner(path, file=file, line=line)
+    built = {k: _build_param(v, path, file, line, 0) for k, v in params.items()}
+    return _construct(cls, path, built, file, line)
+
+
+#: Deepest nesting of constructed objects in a learner's params.
+_MAX_PARAM_DEPTH = 8
+
+
+def _construct(cls: type, path: str, params: Mapping[str, Any], file: str | None, line: int | None) -> Any:
+    """``cls(**params)``, checked against its own parameter constraints; a ``memory``
+    (a ``Pipeline``'s cache folder) is refused: a spec writes no files."""
+    if params.get("memory") is not None:
+        raise SpecError(f"learner {path!r}: memory is not allowed (it caches fits in a folder on disk); "
+                        "leave it out", file=file, line=line)
     try:
-        est = cls(**dict(params))
-        validate = getattr(est, "_validate_params", None)
+        obj = cls(**dict(params))
+        validate = getattr(obj, "_validate_params", None)
         if callable(validate):
             validate()
     except (TypeError, ValueError) as exc:
         raise SpecError(f"learner {path!r}: bad parameters: {exc}", file=file, line=line) from None
-    return est
+    return obj
+
+
+def _build_param(value: Any, learner: str, file: str | None, line: int | None, depth: int) -> Any:
+    """A learner parameter from its YAML value: a mapping of just ``class`` (and
+    ``params``) is an object to construct (a scikit-learn estimator, e.g. a ``Pipeline``
+    step, or a kernel of :data:`TRUSTED_KERNEL_TYPES`); a list that holds one becomes a
+    tuple (``steps: [[scale, {class: ...}], ...]`` gives ``(name, estimator)`` pairs).
+    Anything else is kept as it is.
+
+    Raises:
+        SpecError: a class that is not a public scikit-learn estimator or trusted kernel,
+            bad parameters, or nesting deeper than :data:`_MAX_PARAM_DEPTH`.
+    """
+    if depth > _MAX_PARAM_DEPTH:
+        raise SpecError(f"learner {learner!r}: its params nest objects deeper than {_MAX_PARAM_DEPTH}",
+                        file=file, line=line)
+    if isinstance(value, Mapping):
+        if "class" in value and set(value) <= {"class", "params"}:
+            path = value["class"]
+            sub = value.get("params") or {}
+            if not isinstance(path, str) or not isinstance(sub, Mapping):
+                raise SpecError(f"learner {learner!r}: an object in its params needs a class name and a mapping "
+                                "of params", file=file, line=line)
+            cls = _resolve_part(path, learner, file, line)
+            built = {k: _build_param(v, learner, file, line, depth + 1) for k, v in sub.items()}
+            return _construct(cls, path, built, file, line)
+        return {k: _build_param(v, learner, file, line, depth + 1) for k, v in value.items()}
+    if isinstance(value, list):
+        items = [_build_param(v, learner, file, line, depth + 1) for v in value]
+        return tuple(items) if any(not isinstance(v, _PLAIN) for v in items) else items
+    return value
+
+
+_PLAIN = (str, int, float, bool, type(None), list, dict, tuple)
+
+
+def _resolve_part(path: str, learner: str, file: str | None, line: int | None) -> type:
+    """The class of an object inside a learner's params: a public scikit-learn estimator
+    (it need not predict: ``StandardScaler``) or a kernel of :data:`TRUSTED_KERNEL_TYPES`."""
+    if not _PATH_RE.match(path):
+        raise SpecError(f"learner {learner!r}: {path!r} in its params is not allowed: objects there are "
+                        "scikit-learn estimators or kernels given as 'sklearn.module.Class'", file=file, line=line)
+    module, _, cls_name = path.rpartition(".")
+    if cls_name.startswith("_") or any(p.startswith("_") for p in module.split(".")):
+        raise SpecError(f"learner {learner!r}: {path!r} in its params names a private module or class",
+                        file=file, line=line)
+    try:
+        cls = getattr(importlib.import_module(module), cls_name, None)
+    except ImportError:
+        raise SpecError(f"learner {learner!r}: no module {module!r} (in its params)", file=file, line=line) from None
+    from sklearn.base import BaseEstimator
+
+    if isinstance(cls, type) and (issubclass(cls, BaseEstimator) or qualified_name(cls) in TRUSTED_KERNEL_TYPES):
+        return cls
+    raise SpecError(f"learner {learner!r}: {path!r} in its params is neither a scikit-learn estimator nor a "
+                    "trusted kernel (docs/learning.md)", file=file, line=line)
 
 
 def qualified_name(cls: type) -> str:

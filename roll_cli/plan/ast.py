@@ -6,7 +6,7 @@ time (:class:`roll_cli.expr.Compiled`); the interpreter only calls them.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -28,10 +28,32 @@ class Step:
     """
 
     kind: ClassVar[TaskKind]
+    #: The construct's keyword in a plan file (``""`` for a call of a plan or primitive).
+    keyword: ClassVar[str] = ""
+    #: Where the construct's sub-steps are, in order: pairs of (the key inside the
+    #: construct's YAML value, ``""`` when the value itself is the list of steps; the
+    #: attribute of the node). The one declaration :meth:`children`, :func:`walk_steps`
+    #: and the parser's walk over the YAML read.
+    blocks: ClassVar[tuple[tuple[str, str], ...]] = ()
     file: str
     line: int | None
     label: str | None = None
     bind: str | None = None
+
+    def children(self) -> tuple[Step, ...]:
+        """The step's direct sub-steps, in written order (``()`` for a leaf), as
+        py_trees' ``children``: every walker of the plan tree is built on it."""
+        if not self.blocks:
+            return ()
+        out: tuple[Step, ...] = ()
+        for _key, attr in self.blocks:
+            out += getattr(self, attr)
+        return out
+
+    def unconditional(self) -> tuple[Step, ...]:
+        """The sub-steps every execution of this step begins unless something fails or
+        returns first (the cycle check follows them); ``()`` unless a construct says so."""
+        return ()
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -39,7 +61,13 @@ class Seq(Step):
     """``seq: [steps]``: run the steps in order."""
 
     kind: ClassVar[TaskKind] = TaskKind.SEQ
+    keyword: ClassVar[str] = "seq"
+    blocks: ClassVar[tuple[tuple[str, str], ...]] = (("", "steps"),)
     steps: tuple[Step, ...]
+
+    def unconditional(self) -> tuple[Step, ...]:
+        """All of its steps."""
+        return self.steps
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -47,7 +75,13 @@ class Par(Step):
     """``par: [steps]``: run all branches concurrently; fail as soon as one fails."""
 
     kind: ClassVar[TaskKind] = TaskKind.PAR
+    keyword: ClassVar[str] = "par"
+    blocks: ClassVar[tuple[tuple[str, str], ...]] = (("", "steps"),)
     steps: tuple[Step, ...]
+
+    def unconditional(self) -> tuple[Step, ...]:
+        """All of its branches (they all begin)."""
+        return self.steps
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -55,6 +89,8 @@ class Pursue(Step):
     """``pursue: [steps]``: run concurrently, end with the first branch that ends."""
 
     kind: ClassVar[TaskKind] = TaskKind.PURSUE
+    keyword: ClassVar[str] = "pursue"
+    blocks: ClassVar[tuple[tuple[str, str], ...]] = (("", "steps"),)
     steps: tuple[Step, ...]
 
 
@@ -63,7 +99,13 @@ class TryInOrder(Step):
     """``try-in-order: [steps]``: try each alternative until one succeeds."""
 
     kind: ClassVar[TaskKind] = TaskKind.TRY_IN_ORDER
+    keyword: ClassVar[str] = "try-in-order"
+    blocks: ClassVar[tuple[tuple[str, str], ...]] = (("", "steps"),)
     steps: tuple[Step, ...]
+
+    def unconditional(self) -> tuple[Step, ...]:
+        """Its first alternative."""
+        return self.steps[:1]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -72,9 +114,15 @@ class WithRetry(Step):
     run it again, at most ``times`` more times."""
 
     kind: ClassVar[TaskKind] = TaskKind.WITH_RETRY
+    keyword: ClassVar[str] = "with-retry"
+    blocks: ClassVar[tuple[tuple[str, str], ...]] = (("body", "body"),)
     times: int
     on: frozenset[str] | None
     body: tuple[Step, ...]
+
+    def unconditional(self) -> tuple[Step, ...]:
+        """Its body."""
+        return self.body
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -82,6 +130,8 @@ class If(Step):
     """``if: {cond, then, else}``."""
 
     kind: ClassVar[TaskKind] = TaskKind.IF
+    keyword: ClassVar[str] = "if"
+    blocks: ClassVar[tuple[tuple[str, str], ...]] = (("then", "then"), ("else", "orelse"))
     cond: Compiled
     then: tuple[Step, ...]
     orelse: tuple[Step, ...] = ()
@@ -93,6 +143,8 @@ class Loop(Step):
     times (``times`` is evaluated once, when the loop begins)."""
 
     kind: ClassVar[TaskKind] = TaskKind.LOOP
+    keyword: ClassVar[str] = "loop"
+    blocks: ClassVar[tuple[tuple[str, str], ...]] = (("body", "body"),)
     cond: Compiled | None
     times: Compiled | None
     body: tuple[Step, ...]
@@ -103,6 +155,8 @@ class ForEach(Step):
     """``for-each: {var, in, body}``: bind ``var`` to each item of a list in turn."""
 
     kind: ClassVar[TaskKind] = TaskKind.FOR_EACH
+    keyword: ClassVar[str] = "for-each"
+    blocks: ClassVar[tuple[tuple[str, str], ...]] = (("body", "body"),)
     var: str
     items: Compiled
     body: tuple[Step, ...]
@@ -113,6 +167,7 @@ class Let(Step):
     """``let: {name: expr, ...}``: bind locals in the plan's frame, in order."""
 
     kind: ClassVar[TaskKind] = TaskKind.LET
+    keyword: ClassVar[str] = "let"
     bindings: Bindings
 
 
@@ -121,6 +176,7 @@ class Set(Step):
     """``set: {name: expr, ...}``: assign existing locals, in order."""
 
     kind: ClassVar[TaskKind] = TaskKind.SET
+    keyword: ClassVar[str] = "set"
     bindings: Bindings
 
 
@@ -130,6 +186,7 @@ class WaitFor(Step):
     ``timeout`` after ``timeout`` simulated seconds."""
 
     kind: ClassVar[TaskKind] = TaskKind.WAIT_FOR
+    keyword: ClassVar[str] = "wait-for"
     cond: Compiled
     timeout: Compiled | None = None
 
@@ -139,6 +196,7 @@ class Wait(Step):
     """``wait: seconds``: let simulated time pass."""
 
     kind: ClassVar[TaskKind] = TaskKind.WAIT
+    keyword: ClassVar[str] = "wait"
     seconds: Compiled
 
 
@@ -147,6 +205,7 @@ class Fail(Step):
     """``fail: {class, message}``: fail with a failure class."""
 
     kind: ClassVar[TaskKind] = TaskKind.FAIL
+    keyword: ClassVar[str] = "fail"
     failure_class: str
     message: str | None = None
 
@@ -156,6 +215,7 @@ class Return(Step):
     """``return: expr``: end the enclosing plan with a value. Not a task of its own."""
 
     kind: ClassVar[TaskKind] = TaskKind.PLAN  # never used: a return is not a task
+    keyword: ClassVar[str] = "return"
     value: Compiled
 
 
@@ -165,6 +225,7 @@ class CallFunction(Step):
     its own; its value is the task's result (``bind`` it)."""
 
     kind: ClassVar[TaskKind] = TaskKind.CALL
+    keyword: ClassVar[str] = "call"
     expr: Compiled
 
 
@@ -214,10 +275,21 @@ class PlanDef:
     required: tuple[str, ...] = field(default=())
 
 
+#: The constructs by keyword. A new construct is a :class:`Step` subclass with its
+#: ``keyword`` and ``blocks``, listed here (see docs/plan-interpreter.md, "Where to add a
+#: plan construct").
+CONSTRUCTS: Mapping[str, type[Step]] = {cls.keyword: cls for cls in (
+    Seq, Par, Pursue, TryInOrder, WithRetry, If, Loop, ForEach, Let, Set, WaitFor, Wait, Fail, Return,
+    CallFunction)}
 #: The construct keywords of a step (everything else is a call of a plan or primitive).
-KEYWORDS: frozenset[str] = frozenset({
-    "seq", "par", "pursue", "try-in-order", "with-retry", "if", "loop", "for-each",
-    "let", "set", "wait-for", "wait", "fail", "return", "call",
-})
+KEYWORDS: frozenset[str] = frozenset(CONSTRUCTS)
 #: Keys of a step that are not its construct.
 STEP_OPTIONS: frozenset[str] = frozenset({"label", "bind"})
+
+
+def walk_steps(steps: tuple[Step, ...]) -> Iterator[Step]:
+    """Every step of ``steps`` and their descendants, depth first, parents first (as
+    py_trees' ``iterate``), built on :meth:`Step.children`."""
+    for s in steps:
+        yield s
+        yield from walk_steps(s.children())

@@ -13,6 +13,16 @@ failed child and fails in turn unless it handles the failure (try-in-order,
 with-retry). Cancellation is ``generator.close()``: ``GeneratorExit`` reaches the
 innermost waiting task first, so cancelled tasks end children first. A run-wide abort
 (timeout, task limit) is :class:`_Abort`, thrown into the innermost waiting task.
+
+Length: this module is longer than the ~500 lines of the rule on purpose. It is the
+interpreter's hot loop: the task wrapper (:meth:`Interpreter._run`), the begin and end
+of tasks that publish events, and the handler of each construct call each other on
+every task and tick, share the private control-flow exceptions and the module's
+constants bound as globals (``_SUCCEEDED``, ...), and are measured together
+(``python -m benchmarks.interpreter_bench``). Split off already: the AST
+(:mod:`roll_cli.plan.ast`, where a construct declares its sub-steps), loading
+(:mod:`roll_cli.plan.parser`), the built-in functions and frames
+(:mod:`roll_cli.plan.builtins`), task paths (:mod:`roll_cli.plan.paths`).
 """
 
 from __future__ import annotations
@@ -40,7 +50,7 @@ from roll_cli.expr.compiler import Compiled, Function
 from roll_cli.plan import ast
 from roll_cli.plan.builtins import Frame, RunContext
 from roll_cli.plan.listener import PlanListener
-from roll_cli.plan.parser import PlanLibrary, _walk
+from roll_cli.plan.parser import PlanLibrary
 from roll_cli.world.base import World
 
 #: Deepest nesting of plan calls (recursion is allowed but bounded).
@@ -158,7 +168,7 @@ def check_against_world(library: PlanLibrary, *, functions: Collection[str], flu
                 raise SpecError(f"unknown fluent {lit!r} (the world {world_name!r} has: "
                                 f"{', '.join(sorted(fluent_names))})", file=c.file, line=c.line)
     for plan in library.plans.values():
-        for s in _walk(plan.body):
+        for s in ast.walk_steps(plan.body):
             if isinstance(s, ast.CallPrimitive) and s.name not in primitives:
                 raise SpecError(f"primitive {s.name!r} is not offered by the world {world_name!r} "
                                 f"(it has: {', '.join(sorted(primitives))})", file=s.file, line=s.line)
@@ -681,7 +691,28 @@ class Interpreter:
                             file=plan.file, line=plan.line)
         return plan
 
-    def run(self, plan_name: str, args: Mapping[str, Any] | None = None, *, seed: int = 0) -> RunSummary:
+    def run_info(self, plan_name: str, args: Mapping[str, Any] | None = None, seed: int = 0, *,
+                 plan_file: str | None = None, command: str | None = None) -> RunInfo:
+        """The metadata of a run of ``plan_name``: what :meth:`run` publishes with
+        ``on_run_begin`` and returns in its summary. A stage builds it once, stores it and
+        passes it to :meth:`run` (``info=``), so the store and the listeners see the same.
+
+        Args:
+            plan_name: The plan to run.
+            args: Its arguments as the caller gives them (defaults are not added).
+            seed: The run's seed.
+            plan_file: The plan file to record; default: the file defining the plan.
+            command: The roll command that makes the run.
+
+        Raises:
+            SpecError: unknown plan.
+        """
+        plan = self.library.get(plan_name)
+        return RunInfo(plan.name, plan.file if plan_file is None else plan_file, self.world.name, seed,
+                       MappingProxyType(dict(args or {})), command)
+
+    def run(self, plan_name: str, args: Mapping[str, Any] | None = None, *, seed: int = 0,
+            info: RunInfo | None = None) -> RunSummary:
         """Run a plan to its end in a freshly reset world.
 
         Args:
@@ -689,21 +720,28 @@ class Interpreter:
             args: Its arguments (values, not expressions); omitted optional parameters
                 take their defaults.
             seed: Seeds the world (``world.reset(seed)``) and the plan's random functions.
+            info: The run's metadata (:meth:`run_info`), published with ``on_run_begin``
+                and kept in the summary; default: built as :meth:`run_info` does.
 
         Returns:
             The run's outcome and its whole task tree.
 
         Raises:
             SpecError: unknown plan, unknown or missing arguments.
+            ValueError: ``info`` names another plan or seed than the call.
         """
         plan = self.check_call(plan_name, args)
         values = dict(args or {})
+        if info is not None and (info.plan != plan.name or info.seed != seed):
+            raise ValueError(f"the run info is for plan {info.plan!r}, seed {info.seed}; the run is of plan "
+                             f"{plan.name!r}, seed {seed}")
         world = self.world
         world.reset(seed)
         self._reset_run_state()
         self._ctx = RunContext(world, random.Random(seed), self._fns)
         self._attach(self.listeners)
-        info = RunInfo(plan.name, plan.file, world.name, seed, MappingProxyType(dict(values)))
+        if info is None:
+            info = RunInfo(plan.name, plan.file, world.name, seed, MappingProxyType(dict(values)))
         self._publish(self._h_run_begin, info)
         root_step = ast.CallPlan(name=plan.name, args=(), file=plan.file, line=plan.line)
         gen = self._run(root_step, None, None, values)

@@ -183,17 +183,15 @@ def _normalize(node: Any) -> None:
 
 
 def _iter_steps(steps: Any) -> Iterator[LineDict]:
-    """Every step dict in a (validated) list of steps, recursively."""
+    """Every step dict in a (validated) list of steps, recursively: the YAML side of
+    :func:`roll_cli.plan.ast.walk_steps`, led by the same ``blocks`` of each construct."""
     for step in steps or ():
         yield step
         for key, val in step.items():
-            if key in ("seq", "par", "pursue", "try-in-order"):
-                yield from _iter_steps(val)
-            elif key in ("with-retry", "loop", "for-each"):
-                yield from _iter_steps(val.get("body"))
-            elif key == "if":
-                yield from _iter_steps(val.get("then"))
-                yield from _iter_steps(val.get("else"))
+            cls = ast.CONSTRUCTS.get(key)
+            if cls is not None:
+                for sub, _attr in cls.blocks:
+                    yield from _iter_steps(val.get(sub) if sub else val)
 
 
 class _Builder:
@@ -208,10 +206,7 @@ class _Builder:
         self.primitives = primitives
         self.sink = sink
         params_doc = raw.doc.get("params", [])
-        if isinstance(params_doc, dict):
-            self.params = tuple(params_doc)
-        else:
-            self.params = tuple(params_doc)
+        self.params = tuple(params_doc)  # a list of names, or a mapping of names to defaults
         self.params_doc = params_doc
         bound: set[str] = set(self.params)
         set_targets: list[tuple[str, int | None]] = []
@@ -345,16 +340,13 @@ class _Builder:
 
 
 def _unconditional_calls(steps: tuple[ast.Step, ...]) -> Iterator[ast.CallPlan]:
-    """Plan calls that every execution of ``steps`` reaches unless something fails first."""
+    """Plan calls that every execution of ``steps`` reaches unless something fails first
+    (each construct says which of its sub-steps always begin: :meth:`ast.Step.unconditional`)."""
     for s in steps:
         if isinstance(s, ast.CallPlan):
             yield s
-        elif isinstance(s, ast.Seq | ast.Par):
-            yield from _unconditional_calls(s.steps)
-        elif isinstance(s, ast.TryInOrder) and s.steps:
-            yield from _unconditional_calls(s.steps[:1])
-        elif isinstance(s, ast.WithRetry):
-            yield from _unconditional_calls(s.body)
+        else:
+            yield from _unconditional_calls(s.unconditional())
         if isinstance(s, ast.Return | ast.Fail) or _can_end_plan(s):
             return
 
@@ -363,11 +355,7 @@ def _can_end_plan(s: ast.Step) -> bool:
     """Whether a step contains a ``return`` or ``fail`` that may end the plan early."""
     if isinstance(s, ast.Return | ast.Fail):
         return True
-    for attr in ("steps", "body", "then", "orelse"):
-        sub = getattr(s, attr, None)
-        if sub and any(_can_end_plan(c) for c in sub):
-            return True
-    return False
+    return any(_can_end_plan(c) for c in s.children())
 
 
 def _check_cycles(plans: Mapping[str, ast.PlanDef]) -> None:
@@ -429,7 +417,7 @@ def load_library(path: str | Path, *, primitives: Mapping[str, PrimitiveSpec],
         plans[name] = _Builder(raw, raw_plans, primitives, fns, sink).plan()
     # Fix up required arguments of plan calls now that every plan's defaults are known.
     for p in plans.values():
-        for s in _walk(p.body):
+        for s in ast.walk_steps(p.body):
             if isinstance(s, ast.CallPlan):
                 target = plans[s.name]
                 given = {a for a, _ in s.args}
@@ -446,12 +434,3 @@ def load_library(path: str | Path, *, primitives: Mapping[str, PrimitiveSpec],
         expressions=tuple(sink),
         learned=tuple(str(p) for p in loaded.learned),
     )
-
-
-def _walk(steps: tuple[ast.Step, ...]) -> Iterator[ast.Step]:
-    for s in steps:
-        yield s
-        for attr in ("steps", "body", "then", "orelse"):
-            sub = getattr(s, attr, None)
-            if sub:
-                yield from _walk(sub)

@@ -1,7 +1,9 @@
 """``roll abstract``: bring an abstraction (and the chain below it) up to date in the store.
 
 Incremental: each link keeps a watermark (the highest source id it processed) per
-version, and only newer source rows are transformed. A changed spec, or a changed source
+version, and only newer source rows are read, decoded and transformed; the stored total
+is counted in the store (:func:`count_rows`), so an update costs O(new rows). A changed
+spec, or a changed source
 version below it, is a new content hash: a new version that starts from scratch and never
 mixes with the old rows.
 """
@@ -12,7 +14,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from roll_cli.abstraction import (
     Abstraction,
@@ -23,6 +25,19 @@ from roll_cli.abstraction import (
     load_chain,
     row_from_stored,
 )
+
+if TYPE_CHECKING:
+    from roll_cli.store import ExperienceStore
+
+
+class SpecVersions(Protocol):
+    """What compiling an abstraction needs of a store: the spec versions an automaton
+    has experiences of. An :class:`~roll_cli.store.ExperienceStore`, or a stand-in
+    without one (``roll spec validate`` checks a chain with no store)."""
+
+    def spec_hashes(self, automaton: str) -> list[tuple[str, int]]:
+        """(content hash, count) of the automaton's spec versions, newest first."""
+        ...
 
 #: Key under which an abstract row keeps its source's collection time (the store stamps
 #: abstract rows with the time they were written; recency weighting needs the time the
@@ -82,7 +97,7 @@ class AbstractResult:
         }
 
 
-def raw_spec_hash(store: Any, spec: AbstractionSpec) -> str:
+def raw_spec_hash(store: SpecVersions, spec: AbstractionSpec) -> str:
     """The raw (collect) spec version the chain's first link reads: the pinned collect
     spec's content hash, else the version of the newest stored activation."""
     src = spec.source
@@ -95,20 +110,20 @@ def raw_spec_hash(store: Any, spec: AbstractionSpec) -> str:
     return hashes[0][0] if hashes else NO_RAW
 
 
-def compile_on_store(store: Any, spec_file: str | Path) -> Abstraction:
+def compile_on_store(store: SpecVersions, spec_file: str | Path) -> Abstraction:
     """Load an abstraction's chain and compile it against the raw spec version it reads."""
     chain = load_chain(spec_file)
     return compile_chain(chain, raw_spec_hash(store, chain[0]))
 
 
-def _plans(store: Any, run_ids: set[int]) -> dict[int, str]:
+def _plans(store: ExperienceStore, run_ids: set[int]) -> dict[int, str]:
     out: dict[int, str] = {}
     for rid in run_ids:
         out[rid] = store.run(rid).plan
     return out
 
 
-def _abstract_source_rows(store: Any, a: Abstraction, after: int | None) -> list[SourceRow]:
+def _abstract_source_rows(store: ExperienceStore, a: Abstraction, after: int | None) -> list[SourceRow]:
     parent = a.parent
     assert parent is not None
     stored = store.abstract_rows(parent.name, parent.content_hash, after_source=after)
@@ -129,7 +144,7 @@ def _collected(row: Any) -> datetime | None:
     return row.collected_at
 
 
-def stored_rows(store: Any, a: Abstraction) -> list[tuple[int, dict[str, Any], datetime | None]]:
+def stored_rows(store: ExperienceStore, a: Abstraction) -> list[tuple[int, dict[str, Any], datetime | None]]:
     """All stored rows of an abstraction version as (source id, features, collection time)."""
     return [(r.source_id, _strip(r.features), _collected(r)) for r in store.abstract_rows(a.name, a.content_hash)]
 
@@ -140,7 +155,7 @@ def version_text(text: str, file: str, lineage: tuple[str, ...]) -> str:
     return f"# file: {file}\n# lineage: {' '.join(lineage)}\n{text}"
 
 
-def update(store: Any, a: Abstraction) -> AbstractResult:
+def update(store: ExperienceStore, a: Abstraction) -> AbstractResult:
     """Bring ``a`` and every link below it up to date; only new source rows are processed.
     Each version is registered in the store's specs (kind ``abstraction``) with its lineage."""
     store.register_spec("abstraction", a.name, a.content_hash, version_text(a.spec.text, a.spec.file, a.lineage))
@@ -171,12 +186,17 @@ def update(store: Any, a: Abstraction) -> AbstractResult:
             feats[COLLECTED_KEY] = r.collected_at.isoformat()
         payload.append((r.source_id, feats))
     written = store.write_abstract_rows(a.name, a.content_hash, payload, watermark=top) if (payload or top) else 0
-    total = len(store.abstract_rows(a.name, a.content_hash))
     return AbstractResult(
         name=a.name, content_hash=a.content_hash, source=source, source_hash=source_hash, lineage=a.lineage,
         processed=res.seen, written=written, filtered=res.filtered, skipped=res.skipped, errors=tuple(res.errors),
-        total=total, watermark=store.abstract_watermark(a.name, a.content_hash), features=a.feature_names,
-        below=below)
+        total=count_rows(store, a), watermark=store.abstract_watermark(a.name, a.content_hash),
+        features=a.feature_names, below=below)
+
+
+def count_rows(store: ExperienceStore, a: Abstraction) -> int:
+    """The stored rows of an abstraction version: a ``COUNT(*)`` in the store; no row is
+    read or decoded."""
+    return store.count_abstract_rows(a.name, a.content_hash)
 
 
 def abstract(spec: str | Path, store_url: str, *, lock_timeout: float | None = None) -> AbstractResult:
@@ -192,7 +212,7 @@ def abstract(spec: str | Path, store_url: str, *, lock_timeout: float | None = N
     Raises:
         SpecError: a bad spec anywhere in the chain. StoreError: a bad store.
     """
-    from roll_cli.stages.run import open_for_writing
+    from roll_cli.stages.session import open_for_writing
 
     # Everything that can be checked without the store (schemas, references, inputs
     # against the collect spec, every expression) is checked before the store is opened

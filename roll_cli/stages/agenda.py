@@ -28,6 +28,10 @@ def agenda(store_url: str, *, min_count: int = 5, alpha: float = 0.05, correctio
         plan: Only runs of this plan (name).
         force: Replace existing spec files in ``out``.
 
+    Runs identical in plan, plan file, world, seed and arguments are copies of one run
+    (the simulation is deterministic): only the first of each is observed, the others
+    are listed in ``identical_runs``.
+
     Returns:
         The :class:`~roll_cli.behaviour.agenda.Agenda`; ``written`` lists the files.
 
@@ -36,6 +40,7 @@ def agenda(store_url: str, *, min_count: int = 5, alpha: float = 0.05, correctio
     """
     from roll_cli.automata import load_experience_text
     from roll_cli.behaviour import analyse, observations
+    from roll_cli.behaviour.agenda import distinct_runs
     from roll_cli.store import open_store
 
     if min_count < 1:
@@ -43,13 +48,16 @@ def agenda(store_url: str, *, min_count: int = 5, alpha: float = 0.05, correctio
 
         raise SpecError("--min-count must be at least 1")
     with open_store(store_url, readonly=True, lock_timeout=lock_timeout) as store:
-        runs = [r for r in store.runs() if r.complete and (plan is None or r.plan == plan)]
+        # a run whose task tree was dropped (`store prune --drop-task-trees`) has no tasks to observe
+        runs = [r for r in store.runs() if r.complete and r.tasks_dropped is None and (plan is None or r.plan == plan)]
         if not runs:
             what = f" of plan {plan!r}" if plan else ""
             raise StoreError(f"store {store.url} holds no finished runs{what} to build an agenda from "
                              "(run `roll run` or `roll collect` first)")
+        runs, copies = distinct_runs(runs)  # identical runs are one sample, not several
         obs = observations((r.id, store.tasks(r.id)) for r in runs)
     result = analyse(obs, min_count=min_count, alpha=alpha, correction=correction)
+    result.identical_runs = copies
     for f in result.findings:
         load_experience_text(f.spec_text, file=f"<agenda finding {f.rank}>")
     written: list[str] = []

@@ -20,17 +20,23 @@ Evaluation seeds default to :data:`DEFAULT_EVALUATION_SEED` and up, a range that
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from roll_cli.core.errors import LearningError, SpecError
 from roll_cli.core.records import Experience
 from roll_cli.evaluation import PredictorScore, score
-from roll_cli.stages.run import RunResult, execute, learned_functions_for, load_specs
-from roll_cli.stages.session import open_session
+from roll_cli.stages.learn import learned_functions_for
+from roll_cli.stages.run import RunResult, execute, load_specs
+from roll_cli.stages.session import StoreSink, open_session
 from roll_cli.store.rows import RunRow
+
+if TYPE_CHECKING:
+    from roll_cli.abstraction import Abstraction
+    from roll_cli.learning import LearningProblem
+    from roll_cli.store import ExperienceStore
 
 #: The first evaluation seed by default: far above the seeds ``roll run`` and ``roll
 #: collect`` use by default (0, 1, 2, ...), so default evaluation runs are never
@@ -100,7 +106,7 @@ class HeldOutCheck:
         return f"{text}. {fix} (the evaluation is then stored with that flag)"
 
 
-def check_held_out(store: Any, models: Sequence[tuple[str, int]], *, plan: str, world: str,
+def check_held_out(store: ExperienceStore, models: Sequence[tuple[str, int]], *, plan: str, world: str,
                    seeds: Sequence[int], args: dict[str, Any]) -> HeldOutCheck:
     """Compare the evaluation runs (``plan``, ``world``, each of ``seeds``, ``args``)
     with the training runs of each model version (name, version).
@@ -191,7 +197,7 @@ def _resolve_model(ref: str) -> Path:
     return p
 
 
-def _check_shipped_is_newest(store: Any, ref: str, problem: Any) -> None:
+def _check_shipped_is_newest(store: ExperienceStore, ref: str, problem: LearningProblem) -> None:
     """A ``--model`` *name* means roll's shipped spec. When the store's newest model of
     that name was trained from another version of the spec (the user's edited copy), the
     name would silently score an older model: refused, naming both.
@@ -243,6 +249,146 @@ def _baseline(expr: str, params: Sequence[str], functions: dict[str, Any]) -> An
     return compile_expr(text, env, file="--baseline")
 
 
+@dataclass(frozen=True)
+class _Scored:
+    """A scored model: its problem, the abstraction it learns from, the version, the model."""
+
+    problem: LearningProblem
+    abstraction: Abstraction
+    version: int
+    model: Any
+
+    def label(self, labels: Mapping[str, str]) -> str:
+        """Its display name."""
+        return labels.get(self.problem.name, self.problem.name)
+
+
+@dataclass(frozen=True)
+class _Source:
+    """What the evaluation runs record and compare: the raw automaton, its collect spec,
+    the target and the first abstraction link that computes it (the actual values)."""
+
+    automaton: str
+    collect: Path
+    target: str
+    truth: Abstraction
+
+
+def _load_models(store: ExperienceStore, models: Sequence[str]) -> list[_Scored]:
+    """The newest model of each ``--model``, checked: a shipped name must mean the newest model.
+
+    Raises:
+        SpecError, LearningError: an unknown spec, a stale shipped name, no model.
+    """
+    from roll_cli.stages.learn import model_for, problem_on_store
+
+    problems = [problem_on_store(store, _resolve_model(m)) for m in models]
+    for m, (p, _a) in zip(models, problems, strict=True):
+        _check_shipped_is_newest(store, m, p)
+    return [_Scored(p, a, *model_for(store, p)) for p, a in problems]
+
+
+def _source(scored: Sequence[_Scored]) -> _Source:
+    """The experience all models learn from, and the target's actual values.
+
+    Raises:
+        SpecError: no collect spec, or models that learn from different experiences.
+    """
+    first = scored[0]
+    raw = first.abstraction.chain()[0]
+    automaton, collect_path = raw.spec.source.automaton, raw.spec.source.collect
+    if collect_path is None:
+        raise SpecError(f"abstraction {raw.name!r} names no collect spec (source.collect); "
+                        "evaluate needs it to record the tasks", file=raw.spec.file)
+    for s in scored[1:]:
+        if s.abstraction.chain()[0].spec.source.automaton != automaton:
+            raise SpecError(f"models {first.problem.name!r} and {s.problem.name!r} learn from different experiences")
+    # The actual target: the first link of the chain that computes it (before any
+    # training-set filter of the later links).
+    target = first.problem.spec.target
+    truth = next((link for link in first.abstraction.chain() if target in link.feature_names), first.abstraction)
+    return _Source(automaton, collect_path, target, truth)
+
+
+@dataclass(frozen=True)
+class _Runs:
+    """The evaluation runs and what was fixed for them."""
+
+    plan: str
+    results: list[RunResult]
+    baselines: list[tuple[str, Any]]
+    held_out: HeldOutCheck
+
+
+def _run_evaluation(store: ExperienceStore, scored: Sequence[_Scored], source: _Source, plan_file: str | Path, *,
+                    plan_name: str | None, baselines: Sequence[str], runs: int, seed: int | None,
+                    world_file: str | None, allow_training_runs: bool, command: str) -> _Runs:
+    """Check the baselines, the plan and the held-out seeds, then make the runs (their
+    experiences are kept in memory, not stored: held-out data).
+
+    Raises:
+        TrainingRunsError: a run would repeat a training run (without ``allow_training_runs``).
+    """
+    from roll_cli.automata import AutomataListener
+
+    session = open_session(plan_file, world_file=world_file,
+                           learned=learned_functions_for(store, (), plan_file))  # the plan's `learned:`
+    try:
+        specs = load_specs([source.collect], session)
+        base = [(b, _baseline(b, scored[0].problem.spec.params, session.functions)) for b in baselines]
+        listener = AutomataListener(specs, functions=session.functions, fluents=session.world)
+        plan = plan_name or session.library.default_plan
+        first = DEFAULT_EVALUATION_SEED if seed is None else seed
+        seeds = [first + i for i in range(runs)]
+        args: dict[str, Any] = {}
+        session.library.get(plan)  # an unknown --plan-name is a SpecError before the check
+        held_out = check_held_out(store, [(s.problem.name, int(s.version)) for s in scored], plan=plan,
+                                  world=session.world.name, seeds=seeds, args=args)
+        if not held_out.clean and not allow_training_runs:
+            raise TrainingRunsError(held_out.message())
+        results = execute(session, StoreSink(store), plan, args, seeds, automata=listener, store_experiences=False,
+                          command=command)
+    finally:
+        session.close()
+    return _Runs(plan, results, base, held_out)
+
+
+def _predict_run(r: RunResult, scored: Sequence[_Scored], source: _Source, done: _Runs,
+                 labels: Mapping[str, str]) -> list[Prediction]:
+    """What happened in one run's tasks and what each predictor said."""
+    from roll_cli.learning import predict_rows
+
+    rows = _rows(r.experiences, source.automaton, r.run_id, done.plan)
+    actual = {ar.source_id: float(ar.features[source.target]) for ar in source.truth.apply(rows).rows}
+    kept = [row for row in rows if row.id in actual]
+    if not kept:
+        return []
+    preds: dict[str, list[float]] = {}
+    for s in scored:
+        preds[s.label(labels)] = [float(v) for v in predict_rows(s.problem, s.model, [k.columns for k in kept])]
+    conversion = scored[0].problem.conversion
+    for b, compiled in done.baselines:
+        preds[labels.get(b, b)] = [float(compiled(conversion.args_from_columns(k.columns))) for k in kept]
+    return [Prediction(r.run_id, k.id, actual[k.id], {n: v[i] for n, v in preds.items()}) for i, k in enumerate(kept)]
+
+
+def _save(store: ExperienceStore, name: str, per_run: Mapping[int, Sequence[Prediction]], scored: Sequence[_Scored],
+          done: _Runs, source: _Source, plan_file: str | Path, labels: Mapping[str, str],
+          allow_training_runs: bool) -> list[int]:
+    """Store the comparison, one evaluation per run; their ids."""
+    held_out = done.held_out
+    meta = {"models": {s.label(labels): {"problem": s.problem.name, "version": int(s.version)} for s in scored},
+            "baselines": {labels.get(b, b): b for b, _c in done.baselines}, "plan": done.plan,
+            "plan_file": str(plan_file), "seeds": [r.summary.info.seed for r in done.results],
+            "target": source.target, "automaton": source.automaton,
+            "allow_training_runs": bool(allow_training_runs), "held_out": held_out.clean,
+            "repeated_training_runs": [r.to_json() for r in held_out.repeats],
+            "unchecked": list(held_out.unknown)}
+    return [store.save_evaluation(name, run_id, [
+        {"experience": x.experience_key, "actual": x.actual, **x.predicted} for x in preds], meta)
+        for run_id, preds in per_run.items()]
+
+
 def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, plan_name: str | None = None,
              baselines: Sequence[str] = (), runs: int = 1, seed: int | None = None,
              world_file: str | None = None, names: dict[str, str] | None = None,
@@ -257,7 +403,8 @@ def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, pl
         plan_name: The plan in the file (default: its first).
         baselines: Programmed functions (names or expressions over the first model's
             function parameters), e.g. ``programmed_navigation_time``.
-        runs: Evaluation runs (seeds ``seed``, ``seed+1``, ...).
+        runs: Evaluation runs (seeds ``seed``, ``seed+1``, ...). Their experiences are
+            held in memory until they are scored (bounded by ``runs``).
         seed: The first seed (default :data:`DEFAULT_EVALUATION_SEED`).
         world_file: The world layout.
         names: Display names of the predictors (model name or baseline -> label).
@@ -276,9 +423,6 @@ def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, pl
             no task of the learning problem's automaton raises LearningError after the
             runs: those runs are complete and stay stored as runs (not as experience).
     """
-    from roll_cli.automata import AutomataListener
-    from roll_cli.learning import predict_rows
-    from roll_cli.stages.learn import model_for, problem_on_store
     from roll_cli.store import open_store
 
     if not models:
@@ -286,83 +430,28 @@ def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, pl
     labels = dict(names or {})
     store = open_store(store_url, create=False, lock_timeout=lock_timeout)
     try:
-        problems = [problem_on_store(store, _resolve_model(m)) for m in models]
-        for m, (p, _a) in zip(models, problems, strict=True):
-            _check_shipped_is_newest(store, m, p)
-        loaded = [(p, a, *model_for(store, p)) for p, a in problems]
-        first_problem, first_abs = problems[0]
-        raw = first_abs.chain()[0]
-        automaton, collect_path = raw.spec.source.automaton, raw.spec.source.collect
-        if collect_path is None:
-            raise SpecError(f"abstraction {raw.name!r} names no collect spec (source.collect); "
-                            "evaluate needs it to record the tasks", file=raw.spec.file)
-        for p, a in problems[1:]:
-            if a.chain()[0].spec.source.automaton != automaton:
-                raise SpecError(f"models {first_problem.name!r} and {p.name!r} learn from different experiences")
-        # The actual target: the first link of the chain that computes it (before any
-        # training-set filter of the later links).
-        target = first_problem.spec.target
-        truth = next((link for link in first_abs.chain() if target in link.feature_names), first_abs)
-        session = open_session(plan_file, world_file=world_file,
-                               learned=learned_functions_for(store, (), plan_file))  # the plan's `learned:`
-        try:
-            specs = load_specs([collect_path], session)
-            base = [(b, _baseline(b, first_problem.spec.params, session.functions)) for b in baselines]
-            listener = AutomataListener(specs, functions=session.functions, fluents=session.world)
-            plan = plan_name or session.library.default_plan
-            first = DEFAULT_EVALUATION_SEED if seed is None else seed
-            seeds = [first + i for i in range(runs)]
-            args: dict[str, Any] = {}
-            session.library.get(plan)  # an unknown --plan-name is a SpecError before the check
-            held_out = check_held_out(store, [(p.name, int(v)) for p, _a, v, _m in loaded], plan=plan,
-                                      world=session.world.name, seeds=seeds, args=args)
-            if not held_out.clean and not allow_training_runs:
-                raise TrainingRunsError(held_out.message())
-            results = execute(session, store, plan, args, seeds, automata=listener, store_experiences=False,
-                              command=command)
-        finally:
-            session.close()
-        predictions: list[Prediction] = []
-        per_run: dict[int, list[Prediction]] = {}
-        for r in results:
-            rows = _rows(r.experiences, automaton, r.run_id, plan)
-            actual = {ar.source_id: float(ar.features[target]) for ar in truth.apply(rows).rows}
-            kept = [row for row in rows if row.id in actual]
-            if not kept:
-                continue
-            preds: dict[str, list[float]] = {}
-            for p, _a, _version, model in loaded:
-                preds[labels.get(p.name, p.name)] = [float(v) for v in predict_rows(p, model, [k.columns for k in kept])]
-            for b, compiled in base:
-                preds[labels.get(b, b)] = [
-                    float(compiled(first_problem.conversion.args_from_columns(k.columns))) for k in kept]
-            for i, k in enumerate(kept):
-                pr = Prediction(r.run_id, k.id, actual[k.id], {n: v[i] for n, v in preds.items()})
-                predictions.append(pr)
-                per_run.setdefault(r.run_id, []).append(pr)
+        scored = _load_models(store, models)
+        source = _source(scored)
+        done = _run_evaluation(store, scored, source, plan_file, plan_name=plan_name, baselines=baselines, runs=runs,
+                               seed=seed, world_file=world_file, allow_training_runs=allow_training_runs,
+                               command=command)
+        per_run = {r.run_id: preds for r in done.results if (preds := _predict_run(r, scored, source, done, labels))}
+        predictions = [x for preds in per_run.values() for x in preds]
         if not predictions:
-            raise LearningError(f"the evaluation runs of {plan!r} produced no {automaton!r} experience to compare")
-        n_train = {labels.get(p.name, p.name): int(_meta_n(store, p.name, v)) for p, _a, v, _m in loaded}
-        pred_names = list(predictions[0].predicted)
+            raise LearningError(f"the evaluation runs of {done.plan!r} produced no {source.automaton!r} experience "
+                                "to compare")
+        n_train = {s.label(labels): int(_meta_n(store, s.problem.name, s.version)) for s in scored}
         scores = [score(n, [x.predicted[n] for x in predictions], [x.actual for x in predictions], n_train.get(n))
-                  for n in pred_names]
-        ev_name = evaluation_name or "+".join(p.name for p, _a in problems)
-        meta = {"models": {labels.get(p.name, p.name): {"problem": p.name, "version": int(v)}
-                           for p, _a, v, _m in loaded},
-                "baselines": {labels.get(b, b): b for b, _c in base}, "plan": plan, "plan_file": str(plan_file),
-                "seeds": [r.summary.info.seed for r in results], "target": target, "automaton": automaton,
-                "allow_training_runs": bool(allow_training_runs), "held_out": held_out.clean,
-                "repeated_training_runs": [r.to_json() for r in held_out.repeats],
-                "unchecked": list(held_out.unknown)}
-        ev_ids = [store.save_evaluation(ev_name, run_id, [
-            {"experience": x.experience_key, "actual": x.actual, **x.predicted} for x in preds_], meta)
-            for run_id, preds_ in per_run.items()]
-        return EvaluateResult(plan=plan, runs=results, predictors=scores, predictions=predictions, evaluation_ids=ev_ids,
-                              held_out=held_out, allow_training_runs=allow_training_runs)
+                  for n in predictions[0].predicted]
+        ev_name = evaluation_name or "+".join(s.problem.name for s in scored)
+        ev_ids = _save(store, ev_name, per_run, scored, done, source, plan_file, labels, allow_training_runs)
+        return EvaluateResult(plan=done.plan, runs=done.results, predictors=scores, predictions=predictions,
+                              evaluation_ids=ev_ids, held_out=done.held_out, allow_training_runs=allow_training_runs)
     finally:
         store.close()
 
 
-def _meta_n(store: Any, name: str, version: int) -> int:
+def _meta_n(store: ExperienceStore, name: str, version: int) -> int:
+    """How many rows a model version trained on."""
     m = store.model(name, version)
     return int(m.metrics.get("n_train", len(m.trained_on)))

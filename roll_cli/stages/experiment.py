@@ -104,7 +104,7 @@ def _collect_artificial(store: str, seed: int, n: int, world: str | None = None)
 
     res = collect([SPEC], ARTIFICIAL_PLAN, store, runs=1, seed=seed, args={"n": n}, command="experiment",
                   trace=False, world_file=world)
-    return sum(len(r.experiences) for r in res.runs)
+    return sum(c["activations"] for c in res.counts().values())
 
 
 def run_seed(seed: int, *, iterations: int, switch_at: int, out: Path, artificial: int = 30,

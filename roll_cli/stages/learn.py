@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from roll_cli.abstraction import Abstraction, compile_chain, load_chain, resolve_ref
 from roll_cli.core.errors import SpecError
@@ -23,7 +23,17 @@ from roll_cli.learning import (
     train,
 )
 from roll_cli.spec.files import scope_of
-from roll_cli.stages.abstract import AbstractResult, raw_spec_hash, stored_rows, update, version_text
+from roll_cli.stages.abstract import (
+    AbstractResult,
+    SpecVersions,
+    raw_spec_hash,
+    stored_rows,
+    update,
+    version_text,
+)
+
+if TYPE_CHECKING:
+    from roll_cli.store import ExperienceStore
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,7 +82,7 @@ class LearnResult:
         }
 
 
-def problem_on_store(store: Any, spec: str | Path | LearningSpec) -> tuple[LearningProblem, Abstraction]:
+def problem_on_store(store: SpecVersions, spec: str | Path | LearningSpec) -> tuple[LearningProblem, Abstraction]:
     """Load a learning problem and compile its abstraction chain against the store's raw
     spec version; the problem's input conversion uses that chain's feature code.
 
@@ -122,7 +132,7 @@ def learn(spec: str | Path, store_url: str, *, lock_timeout: float | None = None
             its fit budget (no model is stored). StoreError: a bad store.
     """
     from roll_cli.learning.spec import DEFAULT_FIT_BUDGET
-    from roll_cli.stages.run import open_for_writing
+    from roll_cli.stages.session import open_for_writing
 
     # everything that can be checked without the store is checked before it is opened
     # (or created): a bad spec leaves no new store file behind
@@ -155,27 +165,29 @@ def learn(spec: str | Path, store_url: str, *, lock_timeout: float | None = None
 
 
 class StoreModelSource:
-    """A :class:`roll_cli.learning.ModelSource` on an open store: the newest model version
-    whose ``meta["code_hash"]`` is the problem's code hash (models whose inputs mean
-    something else are never used)."""
+    """A :class:`roll_cli.learning.ChangeTokenSource` on an open store: the newest model
+    version whose code hash is the problem's (models whose inputs mean something else are
+    never used), and the store's change token, so that a warm learned-function call asks
+    the store for that number alone while nothing changed."""
 
-    def __init__(self, store: Any) -> None:
+    def __init__(self, store: ExperienceStore) -> None:
         self.store = store
 
+    def change_token(self) -> int:
+        """The store's change token (:meth:`ExperienceStore.change_token`)."""
+        return self.store.change_token()
+
     def latest_version(self, name: str, code_hash: str) -> int | None:
-        """Newest version of ``name`` with ``code_hash``; ``None`` if there is none. Reads
-        versions and metadata only, never the model blobs."""
-        for version, meta in self.store.model_versions(name):
-            if meta.get("code_hash") == code_hash:
-                return version
-        return None
+        """Newest version of ``name`` with ``code_hash``; ``None`` if there is none. One
+        indexed query for the number alone: no blob, no metadata."""
+        return self.store.latest_model_version(name, code_hash)
 
     def blob(self, name: str, version: int) -> bytes:
         """The skops bytes of one version (the learned function caches the model it loads)."""
         return bytes(self.store.model(name, version).blob)
 
 
-def learned_functions_on_store(store: Any, learned_specs: Sequence[str | Path],
+def learned_functions_on_store(store: ExperienceStore, learned_specs: Sequence[str | Path],
                                fallbacks: Mapping[str, Function] | None = None) -> dict[str, Function]:
     """The learned functions of learning specs, served from ``store``'s newest models.
 
@@ -193,7 +205,24 @@ def learned_functions_on_store(store: Any, learned_specs: Sequence[str | Path],
     return learned_functions(problems, StoreModelSource(store), fallbacks)
 
 
-def model_for(store: Any, problem: LearningProblem, version: int | None = None) -> tuple[int, Any]:
+def learned_functions_for(store: ExperienceStore, learned_specs: Sequence[str | Path],
+                          plan_file: str | Path | None = None) -> dict[str, Function]:
+    """The learned functions of the given learning specs and of those ``plan_file``
+    declares under ``learned:`` (:func:`roll_cli.stages.session.learning_specs_for`),
+    reading models from ``store``.
+
+    It lives here, beside :func:`learned_functions_on_store`, not in
+    :mod:`~roll_cli.stages.session`: the session module imports no stage, so the stage
+    modules stay acyclic (an import-linter contract)."""
+    from roll_cli.stages.session import learning_specs_for
+
+    specs = learning_specs_for(plan_file, learned_specs)
+    if not specs:
+        return {}
+    return learned_functions_on_store(store, specs)
+
+
+def model_for(store: ExperienceStore, problem: LearningProblem, version: int | None = None) -> tuple[int, Any]:
     """A stored model of a problem, deserialized with the trusted-type check: the newest
     for the problem's version, or a given version.
 

@@ -13,11 +13,15 @@ import subprocess
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from roll_cli.core.errors import LearningError, SpecError, StoreError
 from roll_cli.data import shipped_dir
 from roll_cli.expr import Function
+
+if TYPE_CHECKING:
+    from roll_cli.behaviour import Activation
+    from roll_cli.store import ExperienceStore
 
 #: Where ``--compare`` looks for the spec that recorded the automaton (by content hash)
 #: when no ``--spec`` is given: the specs shipped with roll (never the working directory).
@@ -45,7 +49,7 @@ class _DotFailed(Exception):
     """Graphviz could not draw the model (its message)."""
 
 
-def _known_automata(store: Any) -> list[str]:
+def _known_automata(store: ExperienceStore) -> list[str]:
     return sorted(store.stats().by_automaton)
 
 
@@ -163,7 +167,7 @@ def load_model(file: str | Path) -> dict[str, Any]:
     return check_model(doc, str(file))
 
 
-def simulate_model(file: str | Path, runs: int, *, seed: int = 0, sampler: str = "empirical", chain: str = "markov",
+def simulate_model(file: str | Path, runs: int, *, seed: int = 0, sampler: str = "empirical", chain: str = "auto",
                    node: str | None = None) -> dict[str, Any]:
     """``roll model simulate``: Monte Carlo prediction of duration and failure rate."""
     from roll_cli.behaviour import simulate
@@ -206,7 +210,7 @@ def find_spec_by_hash(content_hash: str, dirs: tuple[str, ...] = SPEC_DIRS) -> P
 
 
 def compare(file: str | Path, plan_file: str | Path, runs: int, store_url: str, *, seed: int = 0,
-            sim_runs: int = 10_000, sampler: str = "empirical", chain: str = "markov",
+            sim_runs: int = 10_000, sampler: str = "empirical", chain: str = "auto",
             world_file: str | None = None,
             spec_file: str | Path | None = None, plan_name: str | None = None,
             args: dict[str, Any] | None = None, lock_timeout: float | None = None) -> dict[str, Any]:
@@ -220,7 +224,7 @@ def compare(file: str | Path, plan_file: str | Path, runs: int, store_url: str, 
         SpecError: no spec found, or it does not define the automaton.
     """
     from roll_cli.behaviour import activations_from_experiences, calibration, outcome_category, simulate
-    from roll_cli.stages.run import collect
+    from roll_cli.stages.run import RunResult, collect
 
     model = load_model(file)
     automaton = model["automaton"]
@@ -232,9 +236,13 @@ def compare(file: str | Path, plan_file: str | Path, runs: int, store_url: str, 
                             f"recorded {automaton!r}; give it with --spec FILE")
         spec_file = found
     pred = simulate(model, sim_runs, seed=seed, sampler=sampler, chain=chain)  # bad sampler or model: before any run
+    observed: list[Activation] = []
+
+    def observe(r: RunResult) -> None:  # as each run ends: the summary keeps no experiences
+        observed.extend(activations_from_experiences(r.experiences, automaton, r.run_id))
+
     res = collect([spec_file], plan_file, store_url, plan_name=plan_name, runs=runs, seed=seed,
-                  world_file=world_file, args=args, lock_timeout=lock_timeout)
-    observed = [a for r in res.runs for a in activations_from_experiences(r.experiences, automaton, r.run_id)]
+                  world_file=world_file, args=args, lock_timeout=lock_timeout, on_run=observe)
     if not observed:
         raise LearningError(f"the {runs} run(s) of {plan_file} recorded no {automaton!r} activation "
                             f"(spec {spec_file})")
@@ -243,4 +251,5 @@ def compare(file: str | Path, plan_file: str | Path, runs: int, store_url: str, 
     spec_hash = next(iter(res.spec_hashes.values()), None)
     return {"model": str(file), "automaton": automaton, "plan": str(plan_file), "runs": [r.run_id for r in res.runs],
             "spec": str(spec_file), "spec_hash_matches": spec_hash == model.get("spec_hash"),
-            "sampler": sampler, "chain": chain, "simulated": sim_runs, **cal}
+            "sampler": sampler, "chain": pred["chain"], "chain_reason": pred["chain_reason"],
+            "fit_fallbacks": pred["fit_fallbacks"], "simulated": sim_runs, **cal}

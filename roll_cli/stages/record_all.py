@@ -23,7 +23,8 @@ SPEC_ROW = ("builtin", RECORD_ALL, RECORD_ALL_HASH, RECORD_ALL_TEXT)
 
 
 class RecordAllListener(PlanListener):
-    """Samples every fluent at every tick; one Experience per run."""
+    """Samples every fluent at every tick; one Experience per run. A
+    :class:`~roll_cli.core.recording.Recorder`: it records, the stage's sink writes."""
 
     def __init__(self) -> None:
         self._data: list[Datum] = []
@@ -56,4 +57,7 @@ class RecordAllListener(PlanListener):
                            task_id=1, t_begin=0.0, t_end=self._t_end, outcome=TaskStatus.SUCCEEDED,
                            data=tuple(self._data))]
 
-
+    def error_lines(self) -> tuple[str, ...]:
+        """Always empty: sampling has no per-datum failures (a fluent that raises detaches
+        the listener, and the interpreter reports that with the run)."""
+        return ()

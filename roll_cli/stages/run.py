@@ -1,21 +1,38 @@
 """The run and collect stages: execute plans in the world, with automata attached, and
-record runs, task trees and experiences in the store."""
+record runs, task trees and experiences in the store.
+
+Recorders (the experience automata, the robot path, ``--record-all``) record each run;
+an experience sink (:class:`~roll_cli.stages.session.StoreSink`) writes it
+(:mod:`roll_cli.core.recording`). ``roll collect`` summarizes run by run
+(:class:`CollectResult`), so its memory does not grow with ``--runs``.
+"""
 
 from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from roll_cli.core.enums import TaskKind, TaskStatus
-from roll_cli.core.errors import RollError
-from roll_cli.core.records import Experience, RunSummary
+from roll_cli.core.enums import RunStatus, TaskKind, TaskStatus
+from roll_cli.core.records import Experience, RunInfo, RunSummary
 from roll_cli.plan.listener import PlanListener
-from roll_cli.stages.session import Session, open_session
+from roll_cli.stages.session import (
+    Session,
+    SpecRow,
+    StoreSink,
+    open_for_writing,
+    open_session,
+)
+
+if TYPE_CHECKING:
+    from roll_cli.automata import ExperienceSpec, PlanSites
+    from roll_cli.core.recording import ExperienceSink, Recorder
+    from roll_cli.expr.compiler import Function
+    from roll_cli.plan import PlanLibrary
+    from roll_cli.world.base import World
 
 #: Experience specs shipped with the package (the robot's driven path).
 BUILTIN = Path(__file__).resolve().parent / "builtin"
@@ -87,58 +104,133 @@ class RunResult:
         }
 
 
+@dataclass(frozen=True, slots=True)
+class RunLine:
+    """What ``roll collect`` keeps of a run once it is stored: its line of output, not
+    its task tree or its experiences (those are in the store).
+
+    Attributes:
+        run_id: The stored run.
+        info: The run's metadata (plan, seed, ...).
+        status: How it ended.
+        listener_errors: The run's listener and automaton errors.
+        json: The run's ``--json`` summary (:meth:`RunResult.to_json`).
+    """
+
+    run_id: int
+    info: RunInfo
+    status: RunStatus
+    listener_errors: tuple[str, ...]
+    json: dict[str, Any]
+
+    @classmethod
+    def of(cls, result: RunResult) -> RunLine:
+        """The line of a run's result."""
+        s = result.summary
+        return cls(result.run_id, s.info, s.status, s.listener_errors, result.to_json())
+
+
+def _zero() -> dict[str, int]:
+    return {"activations": 0, "data": 0, "failures": 0}
+
+
 @dataclass
 class CollectResult:
-    """The outcome of ``roll collect``: the runs and the experiences per automaton."""
+    """The outcome of ``roll collect``, summarized run by run (:meth:`add`): counts per
+    automaton, each distinct automaton error once, and one :class:`RunLine` per run.
+    It holds no run's experiences or task tree, so its memory does not grow with them
+    (a caller that needs them passes ``on_run`` to :func:`collect`)."""
 
-    runs: list[RunResult] = field(default_factory=list)
+    runs: list[RunLine] = field(default_factory=list)
     spec_hashes: dict[str, str] = field(default_factory=dict)
     #: Plans the specs anchor on that the run's library does not have (nothing recorded).
     unknown_targets: list[str] = field(default_factory=list)
+    #: What the specs ask for that these runs cannot give, each ``file:line: message``:
+    #: an interval rate above the world's tick rate (:func:`rate_warnings`), an anchor
+    #: that no task of the plans matches (:func:`check_experience_specs`).
+    warnings: list[str] = field(default_factory=list)
     #: Every automaton of the specs (hierarchical names), recorded or not.
     automata: tuple[str, ...] = ()
+    _counts: dict[str, dict[str, int]] = field(default_factory=dict, repr=False)
+    _errors: dict[str, None] = field(default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        for a in self.automata:
+            self._counts.setdefault(a, _zero())
+
+    def add(self, result: RunResult) -> None:
+        """Summarize one more run: count its experiences, keep its line, drop the rest."""
+        counts = self._counts
+        for e in result.experiences:
+            c = counts.get(e.automaton)
+            if c is None:
+                c = counts[e.automaton] = _zero()
+            c["activations"] += 1
+            c["data"] += len(e.data)
+            c["failures"] += 1 if e.outcome == TaskStatus.FAILED else 0
+        self._errors.update(dict.fromkeys(result.automaton_errors))
+        self.runs.append(RunLine.of(result))
+
+    @property
+    def succeeded(self) -> int:
+        """How many runs succeeded."""
+        return sum(1 for r in self.runs if r.status == RunStatus.SUCCEEDED)
 
     def counts(self) -> dict[str, dict[str, int]]:
         """Per automaton (every one of the specs, zero if it recorded nothing):
         activations, data values and failed activations."""
-        out: dict[str, dict[str, int]] = {a: {"activations": 0, "data": 0, "failures": 0} for a in self.automata}
-        for r in self.runs:
-            for e in r.experiences:
-                c = out.setdefault(e.automaton, {"activations": 0, "data": 0, "failures": 0})
-                c["activations"] += 1
-                c["data"] += len(e.data)
-                c["failures"] += 1 if e.outcome == TaskStatus.FAILED else 0
-        return dict(sorted(out.items()))
+        return {k: dict(v) for k, v in sorted(self._counts.items())}
 
     def to_json(self) -> dict[str, Any]:
         """The ``--json`` summary of ``roll collect``."""
         return {
-            "runs": [r.to_json() for r in self.runs],
+            "runs": [r.json for r in self.runs],
             "experiences": {k: v["activations"] for k, v in self.counts().items()},
             "unknown_targets": self.unknown_targets,
+            "warnings": self.warnings,
             "automaton_errors": self.automaton_errors(),
         }
 
     def automaton_errors(self) -> list[str]:
         """The runs' automaton errors, each distinct line once (in first-seen order)."""
-        return list(dict.fromkeys(e for r in self.runs for e in r.automaton_errors))
+        return list(self._errors)
+
+    def listener_errors(self) -> list[str]:
+        """The runs' listener and automaton errors, each distinct line once (in
+        first-seen order)."""
+        return list(dict.fromkeys(e for r in self.runs for e in r.listener_errors))
 
 
-def execute(session: Session, store: Any, plan_name: str | None, args: dict[str, Any], seeds: Sequence[int], *,
-            listeners: Sequence[PlanListener] = (), automata: Any = None,
-            specs: Sequence[tuple[str, str, str, str]] = (),
-            on_run: Callable[[RunResult], None] | None = None, store_experiences: bool = True,
-            recorders: Sequence[Any] = (), on_start: Callable[[], None] | None = None,
-            command: str | None = None) -> list[RunResult]:
-    """Run a plan once per seed, recording each run (and its experiences) in the store.
+def execute(session: Session, sink: ExperienceSink, plan_name: str | None, args: dict[str, Any],
+            seeds: Sequence[int], *, listeners: Sequence[PlanListener] = (), automata: Recorder | None = None,
+            specs: Sequence[SpecRow] = (), on_run: Callable[[RunResult], None] | None = None,
+            store_experiences: bool = True, recorders: Sequence[Recorder] = (),
+            on_start: Callable[[], None] | None = None, command: str | None = None) -> list[RunResult]:
+    """:func:`execute_each`, every result kept: the runs' results, in seed order (for a
+    few runs whose experiences the caller needs, e.g. ``roll run`` and ``roll evaluate``)."""
+    return list(execute_each(session, sink, plan_name, args, seeds, listeners=listeners, automata=automata,
+                             specs=specs, on_run=on_run, store_experiences=store_experiences,
+                             recorders=recorders, on_start=on_start, command=command))
+
+
+def execute_each(session: Session, sink: ExperienceSink, plan_name: str | None, args: dict[str, Any],
+                 seeds: Sequence[int], *, listeners: Sequence[PlanListener] = (), automata: Recorder | None = None,
+                 specs: Sequence[SpecRow] = (), on_run: Callable[[RunResult], None] | None = None,
+                 store_experiences: bool = True, recorders: Sequence[Recorder] = (),
+                 on_start: Callable[[], None] | None = None, command: str | None = None) -> Iterator[RunResult]:
+    """Run a plan once per seed, handing each run (and its experiences) to ``sink``;
+    yields each run's result as soon as it is written (a caller that summarizes keeps
+    no run it is done with).
 
     ``command`` is the roll command that makes the runs (``run``, ``collect``,
     ``evaluate``, ``experiment``), stored with each run for ``roll store runs``.
 
-    ``automata`` is the listener whose experiences the run's result reports;
-    ``recorders`` are more listeners with ``reset()``/``experiences()`` (the built-in
-    robot path, ``--record-all``) whose experiences are stored too. ``specs`` are the
-    (kind, name, content hash, text) of the specs behind them, registered in the store.
+    ``automata`` is the recorder whose experiences the run's result reports;
+    ``recorders`` are more (the built-in robot path, ``--record-all``) whose experiences
+    are stored too. Both are plan listeners that are recorders
+    (:class:`~roll_cli.core.recording.Recorder`): they record, the sink writes.
+    ``specs`` are the (kind, name, content hash, text) of the specs behind them,
+    registered with the sink.
 
     Everything is checked first — the plan and its arguments, the fluents and functions
     the plans and automata name (building the interpreter checks them) — and only then
@@ -147,48 +239,42 @@ def execute(session: Session, store: Any, plan_name: str | None, args: dict[str,
     With ``store_experiences=False`` (evaluation runs, held-out data) the experiences are
     returned but only the run and its task tree are stored.
 
-    Each run is committed on its own: ``begin_run`` commits a RUNNING row first, and
-    ``finish_run`` writes the task tree, the experiences and the final status in one
-    transaction, so a kill leaves earlier runs intact and the cut run incomplete.
+    Each run's :class:`~roll_cli.core.records.RunInfo` is built once: the sink stores it
+    and the listeners see it.
     """
     from roll_cli.learning.functions import learned_calls
     from roll_cli.plan import Interpreter
 
     plan = plan_name or session.library.default_plan
-    all_listeners = [*listeners, *recorders]
+    all_listeners: list[Any] = [*listeners, *recorders]  # recorders are plan listeners too
     if automata is not None:
         all_listeners.append(automata)
     interp = Interpreter(session.library, session.world, listeners=all_listeners, functions=session.functions)
     interp.check_call(plan, args)  # unknown plan or arguments: SpecError, before any write
-    spec_ids = {h: store.register_spec(kind, name, h, text) for kind, name, h, text in specs}
+    spec_ids = sink.register_specs(specs)
     if on_start is not None:  # everything is checked: the first run starts now
         on_start()
-    results: list[RunResult] = []
+    recording = [r for r in (automata, *recorders) if r is not None]
     for seed in seeds:
-        for r in (automata, *recorders):
-            if r is not None:
-                r.reset()
-        from roll_cli.core.records import RunInfo
-
-        info = RunInfo(plan=plan, plan_file=session.plan_file, world=session.world.name, seed=seed, args=args,
-                       command=command)
-        run_id = store.begin_run(info, datetime.now(UTC))
+        for r in recording:
+            r.reset()
+        info = interp.run_info(plan, args, seed, plan_file=session.plan_file, command=command)
+        run_id = sink.begin(info, datetime.now(UTC))
         calls_before = learned_calls(session.functions)
-        summary = interp.run(plan, args, seed=seed)
+        summary = interp.run(plan, args, seed=seed, info=info)
         calls = _calls_since(calls_before, learned_calls(session.functions))
         experiences = tuple(automata.experiences()) if automata is not None else ()
         stored = merge_keys([experiences if store_experiences else (), *(r.experiences() for r in recorders)])
-        errors = automaton_errors([automata, *recorders])
+        errors = tuple(line for r in recording for line in r.error_lines())
         if errors:  # kept with the run, beside the errors of detached listeners
             summary = replace(summary, listener_errors=(*summary.listener_errors, *errors))
-        store.finish_run(run_id, summary, stored, spec_ids, datetime.now(UTC))
+        sink.finish(run_id, summary, stored, spec_ids, datetime.now(UTC))
         result = RunResult(run_id=run_id, summary=summary, experiences=experiences, automaton_errors=errors,
                            stored_experiences=len(stored), stored_by_automaton=Counter(e.automaton for e in stored),
                            learned_calls=calls)
-        results.append(result)
         if on_run is not None:
             on_run(result)
-    return results
+        yield result
 
 
 def _calls_since(before: Mapping[tuple[str, str, int | None], int],
@@ -197,18 +283,6 @@ def _calls_since(before: Mapping[tuple[str, str, int | None], int],
     out = [LearnedCalls(fn, model, version, n - before.get((fn, model, version), 0))
            for (fn, model, version), n in after.items()]
     return tuple(sorted((c for c in out if c.calls), key=lambda c: (c.function, c.version is None, c.version or 0)))
-
-
-def automaton_errors(listeners: Sequence[Any]) -> tuple[str, ...]:
-    """One line per automaton datum that failed at run time in the listeners' last run:
-    the spec, the automaton, the datum and event, the first message, and how often."""
-    out: list[str] = []
-    for lst in listeners:
-        counts = getattr(lst, "error_counts", None)
-        for err in getattr(lst, "errors", ()) if counts is not None else ():
-            n = counts.get((err.spec, err.automaton, err.datum, err.event), 1)
-            out.append(f"automaton error: {err}" + (f" ({n} times in this run)" if n > 1 else ""))
-    return tuple(out)
 
 
 def merge_keys(groups: Sequence[Sequence[Experience]]) -> list[Experience]:
@@ -226,25 +300,30 @@ def merge_keys(groups: Sequence[Sequence[Experience]]) -> list[Experience]:
     return out
 
 
-def spec_rows(specs: Sequence[Any]) -> list[tuple[str, str, str, str]]:
+def spec_rows(specs: Sequence[ExperienceSpec]) -> list[SpecRow]:
     """(kind, name, content hash, text) of experience specs, for :func:`execute`."""
     return [("experience", s.name, s.content_hash, s.text) for s in specs]
 
 
 def load_specs(spec_files: Sequence[str | Path], session: Session,
-               unknown_targets: list[str] | None = None) -> list[Any]:
+               unknown_targets: list[str] | None = None,
+               warnings: list[str] | None = None) -> list[ExperienceSpec]:
     """Load experience specs, checking names against the plans and the world.
 
     An automaton anchored on a plan this library does not have is accepted (it records
     nothing in these runs) and its target is appended to ``unknown_targets``, so the
     stage can warn: specs describe experience independently of the plan that runs now.
+    ``warnings`` receives what :func:`check_experience_specs` warns of.
     """
     return check_experience_specs(spec_files, world=session.world, functions=session.functions,
-                                  library=session.library, unknown_targets=unknown_targets)
+                                  library=session.library, unknown_targets=unknown_targets, warnings=warnings)
 
 
-def check_experience_specs(spec_files: Sequence[str | Path], *, world: Any, functions: Mapping[str, Any],
-                           library: Any = None, unknown_targets: list[str] | None = None) -> list[Any]:
+def check_experience_specs(spec_files: Sequence[str | Path], *, world: World, functions: Mapping[str, Function],
+                           library: PlanLibrary | None = None,
+                           unknown_targets: list[str] | None = None,
+                           warnings: list[str] | None = None,
+                           sites: PlanSites | None = None) -> list[ExperienceSpec]:
     """The one static check of experience specs: `roll collect` and `roll evaluate` run it
     before their first run, and `roll spec validate` runs it too (against ``--plan`` and
     ``--world`` when given), so that validate accepts exactly what collect accepts.
@@ -256,17 +335,51 @@ def check_experience_specs(spec_files: Sequence[str | Path], *, world: Any, func
         library: The plan library; ``None``: locals of plan-anchored automata are not
             checked (primitive-anchored ones are: their locals are the parameters).
         unknown_targets: Receives plan-execution targets that name no plan or primitive.
+        warnings: Receives, each as ``file:line: message``, what is valid but cannot be
+            given: a task-path anchor no task of the plans matches and a position no
+            plan call reaches (against ``library``, else against ``sites``), and an
+            interval rate above the world's tick rate (:func:`rate_warnings`).
+        sites: The tasks of the plans to warn against when ``library`` is ``None``
+            (``roll spec validate`` without ``--plan``: the shipped plans).
 
     Raises:
         SpecError: the first problem, with the file and line.
     """
-    from roll_cli.automata import load_experience_spec
+    from roll_cli.automata import load_experience_spec, plan_sites
 
-    return [
+    if warnings is None:
+        sites = None
+    elif library is not None:
+        sites = plan_sites(library.plans, f"the plans of {Path(library.files[0]).name}")
+    specs = [
         load_experience_spec(f, plans=library, primitives=world.primitives(), fluent_names=world.fluent_names(),
-                             functions=functions, strict_targets=False, unknown_targets=unknown_targets)
+                             functions=functions, strict_targets=False, unknown_targets=unknown_targets,
+                             sites=sites, warnings=warnings)
         for f in spec_files
     ]
+    if warnings is not None:
+        warnings.extend(rate_warnings(specs, world.dt))
+    return specs
+
+
+def rate_warnings(specs: Sequence[ExperienceSpec], dt: float) -> list[str]:
+    """One ``file:line: message`` per automaton whose interval rate the world's tick
+    caps: interval data is sampled at ticks, so at most ``1/dt`` times a second (see
+    docs/automata.md, "Interval data")."""
+    from roll_cli.core.errors import SpecError
+
+    cap = 1.0 / dt
+    return [str(SpecError(f"automaton {a.path!r}: interval rate {a.rate:g} Hz is capped at {cap:g} Hz by the "
+                          f"world's {dt:g} s tick", file=s.file, line=a.rate_line or a.line))
+            for s in specs for a in s.walk() if a.interval and a.rate > cap * (1 + 1e-9)]
+
+
+def effective_rates(specs: Sequence[ExperienceSpec], dt: float) -> dict[str, float]:
+    """The interval rate each automaton of ``specs`` is sampled at in a world that
+    ticks every ``dt`` s, ``{"SPEC/AUTOMATON": Hz}``: the rate asked for, at most one
+    sample per tick (``1/dt``). Automata without interval data are left out."""
+    cap = 1.0 / dt
+    return {f"{s.name}/{a.path}": min(a.rate, cap) for s in specs for a in s.walk() if a.interval}
 
 
 def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: str, *, plan_name: str | None = None,
@@ -281,27 +394,36 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
     too, as ``roll run`` does (for ``roll world show --run``); it is stored with the run
     and is not among the collected experiences counted in the result.
 
+    The result is summarized run by run (:class:`CollectResult`): memory does not grow
+    with ``runs``. ``on_run`` gets each run's whole result (its experiences included)
+    once it is stored.
+
     Everything that can be wrong with the input (specs, plan, world, store) is checked
     before the first run, so bad input never half-writes to the store.
     """
     from roll_cli.automata import AutomataListener
+    from roll_cli.stages.learn import learned_functions_for
 
     with open_for_writing(store_url, lock_timeout=lock_timeout) as store:
         learned = learned_functions_for(store, learned_specs, plan_file)
         session = open_session(plan_file, world_file=world_file, learned=learned)
         try:
             unknown: list[str] = []
-            specs = load_specs(spec_files, session, unknown) if spec_files else []
+            warned: list[str] = []
+            specs = load_specs(spec_files, session, unknown, warned) if spec_files else []
             if plan_name:
                 session.library.get(plan_name)
             automata = AutomataListener(specs, functions=session.functions, fluents=session.world) if specs else None
             recorders, trace_rows = _path_trace(session) if trace else ([], [])
-            results = execute(session, store, plan_name, dict(args or {}), [seed + i for i in range(runs)],
-                              listeners=listeners, automata=automata, specs=[*spec_rows(specs), *trace_rows],
-                              on_run=on_run, on_start=on_start, command=command, recorders=recorders)
-            return CollectResult(runs=results, spec_hashes={s.name: s.content_hash for s in specs},
-                                 unknown_targets=sorted(set(unknown)),
-                                 automata=tuple(n.path for n in automata.nodes) if automata is not None else ())
+            out = CollectResult(spec_hashes={s.name: s.content_hash for s in specs},
+                                unknown_targets=sorted(set(unknown)), warnings=warned,
+                                automata=tuple(n.path for n in automata.nodes) if automata is not None else ())
+            for result in execute_each(session, StoreSink(store), plan_name, dict(args or {}),
+                                       [seed + i for i in range(runs)], listeners=listeners, automata=automata,
+                                       specs=[*spec_rows(specs), *trace_rows], on_run=on_run, on_start=on_start,
+                                       command=command, recorders=recorders):
+                out.add(result)
+            return out
         finally:
             session.close()
 
@@ -316,6 +438,8 @@ def run(plan_file: str | Path, store_url: str, *, plan_name: str | None = None, 
     ``roll world show --run``). With ``record_all`` every fluent is also logged at every
     tick (see :mod:`roll_cli.stages.record_all`).
     """
+    from roll_cli.stages.learn import learned_functions_for
+
     with open_for_writing(store_url, lock_timeout=lock_timeout) as store:
         learned = learned_functions_for(store, learned_specs, plan_file)
         session = open_session(plan_file, world_file=world_file, gui=gui, learned=learned)
@@ -326,96 +450,18 @@ def run(plan_file: str | Path, store_url: str, *, plan_name: str | None = None, 
 
                 recorders.append(ra.RecordAllListener())
                 specs.append(ra.SPEC_ROW)
-            return execute(session, store, plan_name, dict(args or {}), [seed], listeners=listeners,
+            return execute(session, StoreSink(store), plan_name, dict(args or {}), [seed], listeners=listeners,
                            specs=specs, recorders=recorders, command="run")[0]
         finally:
             session.close()
 
 
-def _path_trace(session: Session) -> tuple[list[Any], list[tuple[str, str, str, str]]]:
+def _path_trace(session: Session) -> tuple[list[Recorder], list[SpecRow]]:
     """The recorder of the built-in ``robot-path`` automaton (the driven path, for ``roll
     world show --run``) and its spec row, for :func:`execute`."""
+    if "robot" not in session.world.fluent_names():  # a world without a robot pose has no path to draw
+        return [], []
     from roll_cli.automata import AutomataListener
 
     path_spec = load_specs([BUILTIN / "robot_path.yaml"], session)
     return [AutomataListener(path_spec, functions=session.functions, fluents=session.world)], spec_rows(path_spec)
-
-
-def _sqlite_file(store_url: str) -> Path | None:
-    """The file of a SQLite store given as a path or a ``sqlite:///`` URL."""
-    if "://" not in store_url:
-        return Path(store_url)
-    if store_url.startswith("sqlite:///") and ":memory:" not in store_url:
-        return Path(store_url[len("sqlite:///"):].split("?")[0])
-    return None
-
-
-def _missing_dirs(directory: Path) -> list[Path]:
-    """``directory`` and those of its ancestors that do not exist, deepest first."""
-    out: list[Path] = []
-    for d in (directory, *directory.parents):
-        if d.exists():
-            break
-        out.append(d)
-    return out
-
-
-@contextmanager
-def open_for_writing(store_url: str, *, lock_timeout: float | None = None) -> Iterator[Any]:
-    """Open (creating if needed) the store a stage writes to.
-
-    If the command fails (a user error, or a crash such as a world that cannot load)
-    and the SQLite store file was created by this call and holds no data (no run,
-    experience, abstract row, model or evaluation; spec registrations do not count), it
-    is removed again — unless another process has
-    it open (:func:`roll_cli.store.engine.remove_if_unused`): bad input leaves nothing
-    behind, and a concurrent writer never loses its runs. The directories its creation
-    made (``data/`` of the default store) go with it, when empty. An interrupt (Ctrl-C)
-    keeps it.
-    """
-    from roll_cli.store import open_store
-
-    path = _sqlite_file(store_url)
-    existed = path is None or path.exists()
-    # directories the store's creation makes (the default store's data/): removed with it
-    made_dirs = [] if path is None else _missing_dirs(path.parent)
-    store = open_store(store_url, create=True, lock_timeout=lock_timeout)
-    try:
-        yield store
-    except Exception:
-        empty = False
-        if not existed:
-            try:
-                st = store.stats()
-                # spec registrations alone are not data (a failed learn registers its own)
-                empty = not (st.runs or st.experiences or st.abstract_rows or st.models or st.evaluations)
-            except RollError:
-                empty = False  # cannot tell: keep the file
-        store.close()
-        if empty and path is not None:
-            from roll_cli.store.engine import remove_if_unused
-
-            if remove_if_unused(path):
-                for d in made_dirs:  # deepest first; a directory something else wrote into stays
-                    try:
-                        d.rmdir()
-                    except OSError:
-                        break
-        raise
-    finally:
-        store.close()
-
-
-def learned_functions_for(store: Any, learned_specs: Sequence[str | Path],
-                          plan_file: str | Path | None = None) -> dict[str, Any]:
-    """The learned functions of the given learning specs and of those ``plan_file``
-    declares under ``learned:`` (:func:`roll_cli.stages.session.learning_specs_for`),
-    reading models from ``store``."""
-    from roll_cli.stages.session import learning_specs_for
-
-    specs = learning_specs_for(plan_file, learned_specs)
-    if not specs:
-        return {}
-    from roll_cli.stages.learn import learned_functions_on_store
-
-    return learned_functions_on_store(store, specs)

@@ -1,36 +1,51 @@
-"""Wiring shared by the stages: the world, the plan library and the functions plans call.
+"""Wiring shared by the stages: the world, the plan library and the functions plans call,
+and the store a stage writes to (:func:`open_for_writing`, :class:`StoreSink`).
 
 Everything is built per command and passed explicitly: there is no current world, run
 or store anywhere.
+
+This module is the bottom of the stages: it imports no other stage module, so every
+stage may import it (the stage modules import each other without cycles).
 """
 
 from __future__ import annotations
 
-import os
-import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from roll_cli.core.errors import SpecError
+from roll_cli.core.errors import RollError, SpecError
 from roll_cli.core.outputs import OutputPolicy, sqlite_files
 from roll_cli.expr.compiler import Function
+
+if TYPE_CHECKING:  # importing them at run time would slow `roll --help`
+    from roll_cli.core.records import Experience, RunInfo, RunSummary
+    from roll_cli.plan import PlanLibrary
+    from roll_cli.store import ExperienceStore
+    from roll_cli.world.base import World
+
+#: An experience spec behind a recorder, as registered with the runs that use it:
+#: (kind, name, content hash, text).
+SpecRow = tuple[str, str, str, str]
 
 
 @dataclass
 class Session:
-    """A world with its plan library, the functions plans may call, and extra listeners.
+    """A world with its plan library and the functions plans may call.
 
     Attributes:
         world: The world (the pybullet kitchen unless a toy world was asked for).
         library: The loaded plan library.
         functions: World functions plus learned functions, by name.
         plan_file: The plan file the library was loaded from.
+        learned: The learned functions among ``functions``, by name.
     """
 
-    world: Any
-    library: Any
+    world: World
+    library: PlanLibrary
     functions: dict[str, Function]
     plan_file: str
     learned: dict[str, Function] = field(default_factory=dict)
@@ -40,17 +55,13 @@ class Session:
         self.world.close()
 
 
-def open_world(world_file: str | None, *, gui: bool = False) -> Any:
-    """Load a world: a kitchen layout file, or ``toy`` for the kinematic test world."""
-    if world_file == "toy":
-        from roll_cli.world.toy import ToyWorld
+def open_world(world_file: str | None, *, gui: bool = False) -> World:
+    """Build a world through the registry (:mod:`roll_cli.world.registry`): a registered
+    name (``kitchen``, ``kitchen_small``, ``toy``, or a plug-in's), a kitchen layout file,
+    or ``None`` for the default kitchen."""
+    from roll_cli.world.registry import WorldRegistry
 
-        return ToyWorld()
-    if gui and sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise SpecError("--gui needs a display, and DISPLAY is not set (run without --gui, or under xvfb-run)")
-    from roll_cli.world.kitchen import load_world
-
-    return load_world(world_file, gui=gui)
+    return WorldRegistry().make(world_file, gui=gui)
 
 
 def open_session(plan_file: str | Path, *, world_file: str | None = None, gui: bool = False,
@@ -139,3 +150,96 @@ def output_policy(force: bool, store_url: str | None = None,
 
         protected = sqlite_files(parse_target(store_url).path)
     return OutputPolicy(force, protected).protecting(*inputs)
+
+
+def _sqlite_file(store_url: str) -> Path | None:
+    """The file of a SQLite store given as a path or a ``sqlite:///`` URL."""
+    if "://" not in store_url:
+        return Path(store_url)
+    if store_url.startswith("sqlite:///") and ":memory:" not in store_url:
+        return Path(store_url[len("sqlite:///"):].split("?")[0])
+    return None
+
+
+def _missing_dirs(directory: Path) -> list[Path]:
+    """``directory`` and those of its ancestors that do not exist, deepest first."""
+    out: list[Path] = []
+    for d in (directory, *directory.parents):
+        if d.exists():
+            break
+        out.append(d)
+    return out
+
+
+@contextmanager
+def open_for_writing(store_url: str, *, lock_timeout: float | None = None) -> Iterator[ExperienceStore]:
+    """Open (creating if needed) the store a stage writes to.
+
+    If the command fails (a user error, or a crash such as a world that cannot load)
+    and the SQLite store file was created by this call and holds no data (no run,
+    experience, abstract row, model or evaluation; spec registrations do not count), it
+    is removed again — unless another process has
+    it open (:func:`roll_cli.store.engine.remove_if_unused`): bad input leaves nothing
+    behind, and a concurrent writer never loses its runs. The directories its creation
+    made (``data/`` of the default store) go with it, when empty. An interrupt (Ctrl-C)
+    keeps it.
+    """
+    from roll_cli.store import open_store
+
+    path = _sqlite_file(store_url)
+    existed = path is None or path.exists()
+    # directories the store's creation makes (the default store's data/): removed with it
+    made_dirs = [] if path is None else _missing_dirs(path.parent)
+    store = open_store(store_url, create=True, lock_timeout=lock_timeout)
+    try:
+        yield store
+    except Exception:
+        empty = False
+        if not existed:
+            try:
+                st = store.stats()
+                # spec registrations alone are not data (a failed learn registers its own)
+                empty = not (st.runs or st.experiences or st.abstract_rows or st.models or st.evaluations)
+            except RollError:
+                empty = False  # cannot tell: keep the file
+        store.close()
+        if empty and path is not None:
+            from roll_cli.store.engine import remove_if_unused
+
+            if remove_if_unused(path):
+                for d in made_dirs:  # deepest first; a directory something else wrote into stays
+                    try:
+                        d.rmdir()
+                    except OSError:
+                        break
+        raise
+    finally:
+        store.close()
+
+
+class StoreSink:
+    """The :class:`~roll_cli.core.recording.ExperienceSink` of an open store: each run is
+    committed on its own (:meth:`begin` commits a RUNNING row, :meth:`finish` the task
+    tree, the experiences and the final status in one transaction), so a kill leaves
+    earlier runs intact and the cut run incomplete.
+
+    Args:
+        store: The open store; the caller closes it.
+    """
+
+    def __init__(self, store: ExperienceStore) -> None:
+        self.store = store
+
+    def register_specs(self, specs: Sequence[SpecRow]) -> dict[str, int]:
+        """Register the specs behind the runs' recorders; content hash -> spec id."""
+        register = self.store.register_spec
+        return {h: register(kind, name, h, text) for kind, name, h, text in specs}
+
+    def begin(self, info: RunInfo, started: datetime) -> int:
+        """Commit the run's RUNNING row; its id."""
+        return self.store.begin_run(info, started)
+
+    def finish(self, run_id: int, summary: RunSummary, experiences: Sequence[Experience],
+               spec_ids: Mapping[str, int], ended: datetime) -> None:
+        """Write the run's task tree, experiences and final status in one transaction."""
+        self.store.finish_run(run_id, summary, experiences, spec_ids, ended)

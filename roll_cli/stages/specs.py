@@ -1,15 +1,26 @@
-"""``roll spec validate``, ``roll spec show`` and ``roll world show``."""
+"""``roll spec validate``, ``roll spec show``, ``roll world show`` and ``roll world list``.
+
+Worlds are reached only through :mod:`roll_cli.world.registry` (import-linter checks
+that no stage imports a world implementation).
+"""
 
 from __future__ import annotations
 
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from roll_cli.core.errors import RollError, SpecError, StoreError
 from roll_cli.spec import detect_kind, load_yaml
+
+if TYPE_CHECKING:
+    from roll_cli.automata import PlanSites
+    from roll_cli.expr.compiler import Function
+    from roll_cli.store import ExperienceStore
+    from roll_cli.world.base import MapSource, PrimitiveSpec, World
+    from roll_cli.world.registry import WorldRegistry
 
 
 @dataclass(frozen=True, slots=True)
@@ -21,11 +32,15 @@ class FileCheck:
         kind: Its kind (``plan``, ``experience``, ...), told from its top-level key --
             also when it is invalid; ``None`` when no top-level key tells it.
         error: What is wrong, or ``None``.
+        warnings: What is valid but will not be given, each ``file:line: message`` (an
+            experience spec's interval rate the world's tick caps, a task path no plan
+            produces; see :func:`roll_cli.stages.run.check_experience_specs`).
     """
 
     file: str
     kind: str | None
     error: RollError | None = None
+    warnings: tuple[str, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -34,7 +49,8 @@ class FileCheck:
 
     def to_json(self) -> dict[str, Any]:
         """Plain data for ``--json``."""
-        out: dict[str, Any] = {"file": self.file, "kind": self.kind, "ok": self.ok}
+        out: dict[str, Any] = {"file": self.file, "kind": self.kind, "ok": self.ok,
+                               "warnings": list(self.warnings)}
         if self.error is not None:
             out.update(error=str(self.error), line=self.error.line)
         return out
@@ -53,11 +69,12 @@ def check_file(path: str | Path, learned: Sequence[str | Path] = (), *, plan: st
         kind = detect_kind(doc, file)
     except RollError as exc:
         return FileCheck(file, None, exc)
+    warnings: list[str] = []
     try:
-        _validate_kind(path, kind, learned, plan, world)
+        _validate_kind(path, kind, learned, plan, world, warnings)
     except RollError as exc:
         return FileCheck(file, kind, exc)
-    return FileCheck(file, kind)
+    return FileCheck(file, kind, warnings=tuple(dict.fromkeys(warnings)))
 
 
 def validate_file(path: str | Path, learned: Sequence[str | Path] = (), *, plan: str | Path | None = None,
@@ -65,13 +82,15 @@ def validate_file(path: str | Path, learned: Sequence[str | Path] = (), *, plan:
     """Validate one file against its kind's JSON Schema, then load it fully (names,
     expressions, references), and return its kind.
 
-    Plans are checked against the default kitchen's primitives and functions, plus the
+    Plans are checked against the primitives and functions of ``world`` (default: the
+    kitchen; any registered world or a kitchen layout file), plus the
     functions of the ``learned`` learning specs and of those the plan files declare under
     ``learned:`` (plans may call them). Experience specs get the check ``roll collect``
     runs before its first run (:func:`roll_cli.stages.run.check_experience_specs`),
     against ``world`` (default: the kitchen) and the plans of ``plan``; without ``plan``
     the locals of automata anchored to plans are not checked (those anchored to
-    primitives are).
+    primitives are), and task-path anchors are held to the shipped plans instead
+    (warnings, see :class:`FileCheck`).
 
     Raises:
         SpecError: naming the file, the line and what is wrong.
@@ -106,7 +125,7 @@ def _kind_from_text(path: str | Path) -> str | None:
 
 
 def _validate_kind(path: str | Path, kind: str, learned: Sequence[str | Path], plan: str | Path | None,
-                   world: str | None) -> None:
+                   world: str | None, warnings: list[str]) -> None:
     """The checks of one kind (see :func:`validate_file`)."""
     # each kind's loader validates against its JSON Schema (with its own normalisation,
     # e.g. YAML 1.1 reads a bare `on:` key as true in with-retry) and then checks names
@@ -117,7 +136,7 @@ def _validate_kind(path: str | Path, kind: str, learned: Sequence[str | Path], p
 
         specs = learning_specs_for(path, learned)  # given and declared: files first, before the world is built
         learned_names = [load_learning_spec(f).function for f in specs]
-        prims, fns, fluents = _kitchen_interface()
+        prims, fns, fluents, world_name = _world_interface(world)
         names = [*fns, *learned_names]
         try:
             lib = load_library(path, primitives=prims, functions=tuple(names))
@@ -126,13 +145,13 @@ def _validate_kind(path: str | Path, kind: str, learned: Sequence[str | Path], p
                 exc.message += ("; if it is a learned function, declare its learning spec in the plan file "
                                 "(learned: [../specs/learn/FILE.yaml]) or give it with --learned")
             raise
-        check_against_world(lib, functions=names, fluent_names=fluents, primitives=prims, world_name="kitchen")
+        check_against_world(lib, functions=names, fluent_names=fluents, primitives=prims, world_name=world_name)
     elif kind == "experience":
-        _check_experience(path, learned, plan, world)
+        _check_experience(path, learned, plan, world, warnings)
     elif kind == "world":
-        from roll_cli.world.kitchen import load_layout
+        from roll_cli.world.registry import WorldRegistry
 
-        load_layout(path)
+        WorldRegistry().check_file(path)
     elif kind == "abstraction":
         from roll_cli.abstraction import check_abstraction
 
@@ -149,9 +168,11 @@ def _validate_kind(path: str | Path, kind: str, learned: Sequence[str | Path], p
 
 
 def _check_experience(path: str | Path, learned: Sequence[str | Path], plan: str | Path | None,
-                      world: str | None) -> None:
+                      world: str | None, warnings: list[str]) -> None:
     """``roll collect``'s check of an experience spec (the same function), against the
-    plans of ``plan`` and ``world`` as collect would load them."""
+    plans of ``plan`` and ``world`` as collect would load them; without ``plan``, its
+    anchors are held to the shipped plans (:func:`shipped_plan_sites`). Its warnings
+    go to ``warnings``."""
     from roll_cli.stages.model import checked_learned_functions
     from roll_cli.stages.run import check_experience_specs
     from roll_cli.stages.session import learning_specs_for, open_session, open_world
@@ -161,25 +182,49 @@ def _check_experience(path: str | Path, learned: Sequence[str | Path], plan: str
         session = open_session(plan, world_file=world, learned=learned_fns)
         try:
             check_experience_specs([path], world=session.world, functions=session.functions,
-                                   library=session.library)
+                                   library=session.library, warnings=warnings)
         finally:
             session.close()
         return
     w = open_world(world)
     try:
-        check_experience_specs([path], world=w, functions={**dict(w.functions()), **learned_fns})
+        check_experience_specs([path], world=w, functions={**dict(w.functions()), **learned_fns},
+                               warnings=warnings, sites=shipped_plan_sites(w))
     finally:
         w.close()
 
 
-def _kitchen_interface() -> tuple[Any, Any, Any]:
-    """The default kitchen's primitives, functions and fluent names (it is built once,
-    headless, to ask it)."""
-    from roll_cli.world.kitchen import load_world
+def shipped_plan_sites(world: World) -> PlanSites | None:
+    """The tasks the shipped plans (``roll_cli/data/plans``) can begin in ``world``, for
+    the warnings of an experience spec validated without ``--plan``; a shipped plan file
+    that does not load against this world (another world's primitives) is left out, and
+    ``None`` if none loads."""
+    from roll_cli.automata import plan_sites
+    from roll_cli.data import shipped_dir
+    from roll_cli.learning import load_learning_spec
+    from roll_cli.plan import load_library
+    from roll_cli.stages.session import learning_specs_for
 
-    world = load_world(None)
+    plans: dict[str, Any] = {}
+    for f in sorted(Path(shipped_dir("plans")).glob("*.yaml")):
+        try:
+            learned = [load_learning_spec(x).function for x in learning_specs_for(f, ())]
+            lib = load_library(f, primitives=world.primitives(), functions=(*world.functions(), *learned))
+        except RollError:
+            continue
+        plans.update(lib.plans)
+    return plan_sites(plans, "any shipped plan") if plans else None
+
+
+def _world_interface(world_file: str | None) -> tuple[dict[str, PrimitiveSpec], dict[str, Function],
+                                                    frozenset[str], str]:
+    """The primitives, functions, fluent names and name of the world ``--world`` names
+    (default: the kitchen); it is built once, headless, to ask it."""
+    from roll_cli.world.registry import WorldRegistry
+
+    world = WorldRegistry().make(world_file)
     try:
-        return dict(world.primitives()), dict(world.functions()), world.fluent_names()
+        return dict(world.primitives()), dict(world.functions()), world.fluent_names(), world.name
     finally:
         world.close()
 
@@ -276,7 +321,7 @@ def draw_world_map(world_file: str | None, out: str | Path, *, run_id: int | Non
     try:
         run = store.run(run_id)  # StoreError "no run N" before anything is drawn
         drawing = _run_drawing(run.id, run.world, world_file)
-        path_xy = store.robot_path(run.id, "robot-path")
+        path_xy = store.pose_track(run.id, ["robot-path"])  # the built-in automaton's datum
         ends = [] if path_xy else navigation_end_poses(store, run.id)
     finally:
         store.close()
@@ -285,47 +330,33 @@ def draw_world_map(world_file: str | None, out: str | Path, *, run_id: int | Non
     return WorldMap(target, drawing.file, drawing.name, run.id, len(path_xy), len(ends))
 
 
-@dataclass(frozen=True, slots=True)
-class _Drawing:
-    """A world to draw: its file (or ``toy``), its name, the files it was read from, and
-    how to render it with a run's path or end poses."""
+def _drawing(world_file: str | None) -> MapSource:
+    """The world ``--world`` names, to draw (its factory's ``map_of``, through the registry)."""
+    from roll_cli.world.registry import WorldRegistry
 
-    file: str
-    name: str
-    inputs: tuple[str, ...]
-    render: Any  # (out, path_xy, end_poses) -> Path
+    return WorldRegistry().map_of(world_file)
 
 
-def _drawing(world_file: str | None) -> _Drawing:
-    if world_file == "toy":
-        from roll_cli.world.kitchen.render import render_toy_map
-        from roll_cli.world.toy import ToyWorld
-
-        toy = ToyWorld()
-        return _Drawing("toy", toy.name, (), lambda out, p, e: render_toy_map(toy, out, p, end_poses=e))
-    from roll_cli.world.kitchen import load_layout
-    from roll_cli.world.kitchen.render import render_map
-
-    layout = load_layout(world_file)
-    return _Drawing(layout.file, layout.name, (layout.file,), lambda out, p, e: render_map(layout, out, p, end_poses=e))
-
-
-def _run_drawing(run_id: int, world_name: str, world_file: str | None) -> _Drawing:
-    """The world a stored run ran in (see :func:`draw_world_map`)."""
-    from roll_cli.world.kitchen.layout import WORLDS_DIR, find_world_files
+def _run_drawing(run_id: int, world_name: str, world_file: str | None) -> MapSource:
+    """The world a stored run ran in (see :func:`draw_world_map`): a registered world
+    without layout files by its name (``toy``), else the shipped layout of that name."""
+    from roll_cli.data import shipped_dir
+    from roll_cli.world.registry import WorldRegistry
 
     if world_file is not None:
         drawing = _drawing(world_file)
         if drawing.name != world_name:
             raise SpecError(f"run {run_id} ran in world {world_name!r}, but this is world {drawing.name!r}; "
                             "omit --world to draw the run's own world",
-                            file=None if world_file == "toy" else drawing.file)
+                            file=drawing.inputs[0] if drawing.inputs else None)
         return drawing
-    if world_name == "toy":
-        return _drawing("toy")
-    found = find_world_files(world_name)
+    registry = WorldRegistry()
+    if world_name in registry.names() and not registry.has_layouts(world_name):
+        return _drawing(world_name)
+    found = registry.layouts_named(world_name)
     if not found:
-        raise SpecError(f"run {run_id} ran in world {world_name!r}, which is not a layout under {WORLDS_DIR}/; "
+        raise SpecError(f"run {run_id} ran in world {world_name!r}, which is not a layout under "
+                        f"{shipped_dir('worlds')}/; "
                         "give its file with --world")
     if len(found) > 1:
         raise SpecError(f"run {run_id} ran in world {world_name!r}, which several files define "
@@ -333,7 +364,7 @@ def _run_drawing(run_id: int, world_name: str, world_file: str | None) -> _Drawi
     return _drawing(str(found[0]))
 
 
-def navigation_end_poses(store: Any, run_id: int) -> list[tuple[float, float]]:
+def navigation_end_poses(store: ExperienceStore, run_id: int) -> list[tuple[float, float]]:
     """The (x, y) each ``navigate`` task of a stored run ended at, in order: what is
     known of a run's way without a ``robot-path`` trace (not the path driven)."""
     from roll_cli.core.enums import TaskKind
@@ -348,3 +379,70 @@ def navigation_end_poses(store: Any, run_id: int) -> list[tuple[float, float]]:
                 continue
             pts.append((p.x, p.y))
     return pts
+
+
+@dataclass(frozen=True, slots=True)
+class WorldListing:
+    """One row of ``roll world list``: a registered world and what it offers.
+
+    Attributes:
+        name: The name ``--world`` takes.
+        entry_point: The entry point's ``module:attr``.
+        distribution: The distribution that registers it (``None`` if unknown).
+        doc: One line saying what it is.
+        fluents: Fluent name -> declared type (``None`` when the factory declares no
+            types and the world was built to ask it).
+        primitives: The primitives' names.
+        declared: Whether fluents and primitives are the factory's static declaration
+            (``info``; held to the built world by ``check_world``) rather than read from a
+            world built to ask it.
+        error: Why the world could not be listed (its entry point does not load, its
+            factory raises), or ``None``.
+    """
+
+    name: str
+    entry_point: str
+    distribution: str | None
+    doc: str = ""
+    fluents: dict[str, str | None] = field(default_factory=dict)
+    primitives: tuple[str, ...] = ()
+    declared: bool = False
+    error: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain data for ``--json``."""
+        return {"name": self.name, "entry_point": self.entry_point, "distribution": self.distribution,
+                "doc": self.doc, "fluents": dict(self.fluents), "primitives": list(self.primitives),
+                "declared": self.declared, "error": self.error}
+
+
+def list_worlds(registry: WorldRegistry | None = None) -> list[WorldListing]:
+    """The registered worlds, sorted by name, each with its fluents and primitives: the
+    factory's static declaration (``info``) when it has one, else read from the world,
+    built headless and closed again. A world that cannot be loaded or built is a row
+    with its error, never an exception."""
+    from roll_cli.world.registry import WorldRegistry
+
+    reg = registry if registry is not None else WorldRegistry()
+    rows: list[WorldListing] = []
+    for name in reg.names():
+        ep, dist = reg.entry_point(name)
+        try:
+            entry = reg.spec(name)
+            info = reg.info(name)
+            if info is not None:
+                rows.append(WorldListing(name, ep, dist, entry.doc, dict(info.fluents), tuple(info.primitives),
+                                         declared=True))
+                continue
+            world = reg.make(name)
+            try:
+                fluents: dict[str, str | None] = dict.fromkeys(sorted(world.fluent_names()))
+                prims = tuple(world.primitives())
+            finally:
+                world.close()
+            rows.append(WorldListing(name, ep, dist, entry.doc, fluents, prims))
+        except RollError as exc:
+            rows.append(WorldListing(name, ep, dist, error=str(exc)))
+        except Exception as exc:  # a plug-in's world that breaks when asked: its row says how
+            rows.append(WorldListing(name, ep, dist, error=f"world {name!r}: {type(exc).__name__}: {exc}"))
+    return rows

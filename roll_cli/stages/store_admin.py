@@ -1,12 +1,12 @@
 """Store administration for the ``roll store`` commands: init, upgrade, runs, show, stats,
-export and prune. The CLI calls only these functions; they open and close the store."""
+export and prune. The CLI calls only these functions; they open and close the store.
+Cells and the Parquet writer of ``export`` are in :mod:`roll_cli.stages.store_parquet`."""
 
 from __future__ import annotations
 
 import csv
 import io
 import itertools
-import math
 import re
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
@@ -14,12 +14,24 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 from enum import StrEnum
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from roll_cli.core.durations import parse_duration as _parse_duration
 from roll_cli.core.errors import RollError, StoreError
 from roll_cli.core.geometry import Pose
-from roll_cli.core.values import strict_json, to_plain
+from roll_cli.core.values import strict_json
+from roll_cli.stages.store_parquet import (
+    _PLAIN_CELLS,
+    _arrow_type,
+    _cell,
+    _parquet_types,
+    _text_cell,
+    _write_parquet,
+)
+from roll_cli.stages.store_parquet import PARQUET_GROUP as PARQUET_GROUP  # re-exported: it was defined here
+
+if TYPE_CHECKING:
+    from roll_cli.store import ExperienceStore
 
 
 class ExportFormat(StrEnum):
@@ -75,10 +87,23 @@ def upgrade_store(url: str, *, lock_timeout: float | None = None) -> dict[str, A
         return {"store": s.url, "backend": s.backend, "before": s.opened_at_revision, "after": s.revision()}
 
 
+#: Runs ``roll store runs`` lists without ``--limit`` or ``--all``.
+RUNS_LIMIT = 50
+
+
 def list_runs(url: str, limit: int | None = None, *, lock_timeout: float | None = None) -> list[Any]:
-    """Runs, newest first (:class:`roll_cli.store.RunRow`)."""
+    """Runs, newest first (:class:`roll_cli.store.RunRow`); all of them without ``limit``."""
     with _opened(url, lock_timeout=lock_timeout) as s:
         return s.runs(limit=limit)
+
+
+def list_runs_counted(url: str, limit: int | None = RUNS_LIMIT, *,
+                      lock_timeout: float | None = None) -> tuple[list[Any], int]:
+    """The newest ``limit`` runs (all for ``None``) and the number of runs in the store
+    (``COUNT(*)``)."""
+    with _opened(url, lock_timeout=lock_timeout) as s:
+        rows = s.runs(limit=limit)
+        return rows, (len(rows) if limit is None else s.run_count())
 
 
 #: Default bound of ``roll store show``: data values and children per activation, tasks per run.
@@ -161,7 +186,7 @@ def stream_experience(url: str, exp_id: int, *, lock_timeout: float | None = Non
         yield from _stream(s, int(exp_id), 0)
 
 
-def _stream(s: Any, exp_id: int, depth: int) -> Iterator[ExperienceEvent]:
+def _stream(s: ExperienceStore, exp_id: int, depth: int) -> Iterator[ExperienceEvent]:
     meta = s.experience(exp_id, limit=0)
     yield ExperienceEvent("begin", depth, experience=meta)
     for d in s.iter_data(exp_id):
@@ -230,26 +255,50 @@ def prune(url: str, *, older_than: str | None = None, keep_last: int | None = No
         return int(s.prune(older_than=age, keep_last=keep_last, automaton=automaton))
 
 
-def _cell(v: Any) -> Any:
-    if isinstance(v, datetime):
-        return v.isoformat()
-    if isinstance(v, Pose):
-        return v.to_json()
-    if isinstance(v, list | tuple | dict):
-        return to_plain(v)
-    return v
+def prune_all(url: str, *, older_than: str | None = None, keep_last: int | None = None,
+              automaton: str | None = None, models_keep: int | None = None, model: str | None = None,
+              drop_task_trees: bool = False, lock_timeout: float | None = None) -> dict[str, Any]:
+    """``roll store prune``: old activations (``older_than``, ``keep_last``,
+    ``automaton``, :func:`prune`), old model versions (``models_keep``, ``model``:
+    :meth:`~roll_cli.store.ExperienceStore.prune_models`) and, with ``drop_task_trees``,
+    the task trees of the runs that ended ``older_than`` ago
+    (:meth:`~roll_cli.store.ExperienceStore.drop_task_trees`; no experience is removed
+    then). Everything is checked before anything is removed.
 
+    Returns:
+        ``{"removed": n}`` when activations were pruned, ``{"models_removed": [{"name",
+        "version"}, ...]}`` with ``models_keep``, ``{"task_trees_dropped": {"runs",
+        "tasks"}}`` with ``drop_task_trees``.
+    """
+    if model is not None and models_keep is None:
+        raise RollError("--model needs --models-keep K")
+    if drop_task_trees:
+        if older_than is None:
+            raise RollError("--drop-task-trees needs --older-than DURATION (the runs whose task trees go)")
+        if keep_last is not None or automaton is not None:
+            raise RollError("--drop-task-trees keeps every experience: prune activations "
+                            "(--keep-last, --automaton) in a separate call")
+    elif older_than is None and keep_last is None and models_keep is None:
+        raise RollError("give --older-than DURATION and/or --keep-last N, or --models-keep K")
+    if models_keep is not None and models_keep < 1:
+        raise RollError(f"--models-keep must be >= 1 (the newest version always stays), not {models_keep}")
+    age = parse_duration(older_than) if older_than is not None else None
+    out: dict[str, Any] = {}
+    with _opened(url, write=True, lock_timeout=lock_timeout) as s:
+        if model is not None and not s.model_versions(model):
+            raise StoreError(f"no model {model!r} in {url}; nothing removed")
+        if automaton is not None and not s.spec_hashes(automaton):
+            raise StoreError(f"no experiences of automaton {automaton!r} in {url}; nothing removed")
+        if not drop_task_trees and (older_than is not None or keep_last is not None):
+            out["removed"] = int(s.prune(older_than=age, keep_last=keep_last, automaton=automaton))
+        if models_keep is not None:
+            out["models_removed"] = [{"name": n, "version": v} for n, v in s.prune_models(models_keep, model)]
+        if drop_task_trees:
+            assert age is not None
+            n_runs, n_tasks = s.drop_task_trees(age)
+            out["task_trees_dropped"] = {"runs": n_runs, "tasks": n_tasks}
+    return out
 
-_PLAIN_CELLS = frozenset({int, float, str})
-
-
-def _text_cell(v: Any) -> Any:
-    v = _cell(v)
-    if isinstance(v, list | dict):
-        return strict_json(v)
-    if isinstance(v, float) and not math.isfinite(v):
-        return strict_json(v).strip('"')
-    return v
 
 
 def export(url: str, automaton: str | None, fmt: str = "csv", out: str | Path | None = None, *,
@@ -339,7 +388,7 @@ class _Table:
     arrow_types: Any  # () -> dict[str, pa.DataType]
 
 
-def _automaton_table(s: Any, url: str, automaton: str, spec_hash: str | None) -> _Table:
+def _automaton_table(s: ExperienceStore, url: str, automaton: str, spec_hash: str | None) -> _Table:
     cols, rows = s.iter_flat(automaton, spec_hash=spec_hash)
     first = next(rows, None)
     if first is None:
@@ -352,7 +401,7 @@ def _automaton_table(s: Any, url: str, automaton: str, spec_hash: str | None) ->
 ABSTRACT_META = ("source_id", "seq", "collected_at", "abstracted_at")
 
 
-def _abstraction_table(s: Any, url: str, name: str, version: str | None) -> _Table:
+def _abstraction_table(s: ExperienceStore, url: str, name: str, version: str | None) -> _Table:
     """An abstraction version's stored rows. The feature columns and their kinds are
     found by a first streamed pass over the rows; a second pass writes them."""
     versions = s.abstraction_hashes(name)
@@ -436,36 +485,6 @@ def _feature_value(v: Any) -> Any:
     return v
 
 
-def _pose_type() -> Any:
-    import pyarrow as pa
-
-    return pa.struct([("x", pa.float64()), ("y", pa.float64()), ("z", pa.float64()), ("yaw", pa.float64())])
-
-
-def _arrow_type(kinds: set[str], *, interval: bool = False) -> Any:
-    """The Arrow type of a column whose values have these stored kinds: ``None`` when
-    every value is null (the column is left out), JSON text when kinds are mixed or a
-    structure; interval samples are a list of the samples' type."""
-    import pyarrow as pa
-
-    ks = set(kinds) - {"null"}
-    if not ks:
-        return None
-    if ks <= {"int"}:
-        elem: Any = pa.int64()
-    elif ks <= {"num", "int"}:
-        elem = pa.float64()
-    elif ks == {"bool"}:
-        elem = pa.bool_()
-    elif ks == {"str"}:
-        elem = pa.string()
-    elif ks == {"pose"}:
-        elem = _pose_type()
-    else:
-        return pa.string()  # JSON text
-    return pa.list_(elem) if interval else elem
-
-
 def _write_text(buf: IO[str], kind: ExportFormat, cols: Sequence[str], rows: Iterable[Sequence[Any]]) -> int:
     n = 0
     if kind is ExportFormat.CSV:
@@ -480,86 +499,3 @@ def _write_text(buf: IO[str], kind: ExportFormat, cols: Sequence[str], rows: Ite
             buf.write(strict_json({c: _cell(v) for c, v in zip(cols, r, strict=True)}) + "\n")
             n += 1
     return n
-
-
-#: Parquet row groups: activations per group.
-PARQUET_GROUP = 2000
-
-
-def _parquet_types(store: Any, automaton: str, spec_hash: str | None, cols: Sequence[str]) -> dict[str, Any]:
-    """A fixed Arrow type per column, so that row groups written one at a time agree:
-    the metadata columns by their meaning, a datum column by the kinds of its stored
-    values (:func:`_arrow_type`). A datum column that is null in every row has no type
-    (it is left out)."""
-    import pyarrow as pa
-
-    meta = {"id": pa.int64(), "run_id": pa.int64(), "parent_id": pa.int64(), "occurrence": pa.int64(),
-            "task_id": pa.int64(), "t_begin": pa.float64(), "t_end": pa.float64(), "duration": pa.float64(),
-            "outcome": pa.string(), "failure_class": pa.string(), "collected_at": pa.timestamp("us", tz="UTC"),
-            "spec_hash": pa.string()}
-    kinds = store.datum_kinds(automaton, spec_hash=spec_hash)
-    out: dict[str, Any] = {}
-    for c in cols:
-        if c in meta:
-            out[c] = meta[c]
-            continue
-        t = _arrow_type(kinds.get(c, set()), interval=c.endswith("@interval"))
-        if t is not None:
-            out[c] = t
-    return out
-
-
-def _write_parquet(path: Path, cols: Sequence[str], rows: Iterable[Sequence[Any]], types: dict[str, Any],
-                   dropped: Sequence[str] = ()) -> int:
-    """Write ``rows`` (tuples over ``cols``) to a Parquet file with the columns of
-    ``types`` (the others are left out), one row group per :data:`PARQUET_GROUP` rows."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    kept = [(i, c) for i, c in enumerate(cols) if c in types]
-    schema = pa.schema([(c, types[c]) for _i, c in kept],
-                       metadata={"roll.null_columns": strict_json(list(dropped))})
-    convert = {c: _converter(types[c]) for _i, c in kept}
-    n = 0
-    with pq.ParquetWriter(path, schema) as writer:
-        for group in _batched(rows, PARQUET_GROUP):
-            arrays = []
-            for i, c in kept:
-                conv = convert[c]
-                vals = [r[i] for r in group] if conv is None else [None if r[i] is None else conv(r[i]) for r in group]
-                arrays.append(pa.array(vals, type=types[c]))
-            writer.write_table(pa.Table.from_arrays(arrays, schema=schema))
-            n += len(group)
-    return n
-
-
-def _converter(t: Any) -> Any:
-    """How a stored value becomes a value of Arrow type ``t`` (``None``: as it is)."""
-    import pyarrow as pa
-
-    if pa.types.is_string(t):
-        return lambda v: v if isinstance(v, str) else _parquet_text(v)
-    if pa.types.is_struct(t):
-        return _pose_dict
-    if pa.types.is_list(t):
-        inner = _converter(t.value_type)
-        if inner is None:
-            return list
-        return lambda vs: [None if v is None else inner(v) for v in vs]
-    return None
-
-
-def _pose_dict(v: Any) -> dict[str, float]:
-    p = v if isinstance(v, Pose) else Pose(**v)
-    return {"x": p.x, "y": p.y, "z": p.z, "yaw": p.yaw}
-
-
-def _batched(rows: Iterable[Sequence[Any]], n: int) -> Iterator[list[Sequence[Any]]]:
-    it = iter(rows)
-    while group := list(itertools.islice(it, n)):
-        yield group
-
-
-def _parquet_text(v: Any) -> str:
-    v = _text_cell(v)
-    return v if isinstance(v, str) else strict_json(v)

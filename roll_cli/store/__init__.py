@@ -3,7 +3,8 @@
 Only :mod:`roll_cli.stages` opens a store. See ``docs/store-api.md``.
 """
 
-from roll_cli.store.repository import FLAT_META, ExperienceStore, open_store
+from roll_cli.store.opening import open_store
+from roll_cli.store.repository import FLAT_META, ExperienceStore
 from roll_cli.store.rows import AbstractRow, EvaluationRow, ModelRow, RunRow, StoredExperience, StoreStats
 
 __all__ = [

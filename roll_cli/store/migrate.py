@@ -14,10 +14,10 @@ from typing import Any
 import sqlalchemy as sa
 
 from roll_cli.core.errors import StoreError
+from roll_cli.store.dialect import dialect_for
 from roll_cli.store.engine import WRITE_OPTION
 
 MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
-_PG_LOCK_KEY = 0x524F4C4C  # "ROLL"
 
 
 def _config() -> Any:
@@ -89,9 +89,9 @@ def check_revision(rev: str, shown: str, *, upgrade: bool) -> bool:
 
 
 def lock_for_migration(conn: sa.Connection) -> None:
-    """Serialize schema changes between processes (the caller holds a write transaction)."""
-    if conn.dialect.name == "postgresql":
-        conn.execute(sa.text("SELECT pg_advisory_xact_lock(:k)"), {"k": _PG_LOCK_KEY})
+    """Serialize schema changes between processes (the caller holds a write transaction;
+    :meth:`~roll_cli.store.dialect.StoreDialect.lock_for_migration`)."""
+    dialect_for(conn.dialect.name).lock_for_migration(conn)
 
 
 def upgrade(engine: sa.Engine, target: str = "head") -> tuple[str | None, str]:

@@ -39,6 +39,9 @@ class RunRow:
     #: The roll command that made the run (run, collect, evaluate, experiment); ``None``
     #: for runs stored before schema revision 0004.
     command: str | None = None
+    #: When ``roll store prune --drop-task-trees`` removed the run's task rows (its
+    #: experiences stay); ``None`` while it has them.
+    tasks_dropped: datetime | None = None
 
     @property
     def complete(self) -> bool:
@@ -62,6 +65,7 @@ class RunRow:
             "failure_message": self.failure_message, "result": self.result,
             "listener_errors": list(self.listener_errors), "host": self.host,
             "n_experiences": self.n_experiences, "command": self.command,
+            "tasks_dropped": self.tasks_dropped.isoformat() if self.tasks_dropped else None,
         }
 
 
@@ -188,6 +192,8 @@ class StoreStats:
     models: int
     evaluations: int
     by_automaton: dict[str, int]
+    #: Task rows (every run's task tree; typically most of a store's rows).
+    tasks: int = 0
 
     def to_json(self) -> dict[str, Any]:
         """Plain data for ``--json`` output."""

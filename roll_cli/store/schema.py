@@ -35,6 +35,7 @@ runs = sa.Table(
     sa.Column("listener_errors", JSONText),
     sa.Column("host", sa.String),  # 0002
     sa.Column("command", sa.String(32)),  # 0004: run, collect, evaluate, experiment
+    sa.Column("tasks_dropped", UTCDateTime),  # 0005: when prune --drop-task-trees removed its tasks
     sqlite_autoincrement=True,
 )
 
@@ -138,12 +139,15 @@ models = sa.Table(
     sa.Column("name", sa.String, nullable=False),
     sa.Column("version", sa.Integer, nullable=False),
     sa.Column("spec_hash", sa.String(128), nullable=False),
-    sa.Column("blob", sa.LargeBinary, nullable=False),
+    sa.Column("code_hash", sa.String(128)),  # 0005: meta["code_hash"], backfilled
     sa.Column("metrics", JSONText),
     sa.Column("trained_on", JSONText),
     sa.Column("meta", JSONText),
     sa.Column("created_at", UTCDateTime, nullable=False),
+    # last (0005): on SQLite the columns after a large blob are read through its overflow pages
+    sa.Column("blob", sa.LargeBinary, nullable=False),
     sa.UniqueConstraint("name", "version", name="uq_models_name_version"),
+    sa.Index("ix_models_name_code_version", "name", "code_hash", "version"),  # 0005
     sqlite_autoincrement=True,
 )
 

@@ -12,7 +12,7 @@ from roll_cli.behaviour import anchor_pattern, glob_match
 from roll_cli.core.errors import SpecError, StoreError
 from roll_cli.stages.agenda import agenda
 from roll_cli.stages.model import compare, learn_model, simulate_model
-from roll_cli.stages.run import collect
+from roll_cli.stages.run import RunResult, collect
 from roll_cli.store import open_store
 from tests.behaviour.conftest import GRIP_PLAN, ROOT
 
@@ -51,8 +51,9 @@ def test_agenda_ranks_the_hard_grip_context_first(grip_store: str, tmp_path: Pat
     loaded = load_experience_spec(spec)
     assert [a.path for a in loaded.walk()] == ["grip-in-stretch-grip"]
     db = tmp_path / "second.db"
-    res = collect([spec], GRIP_PLAN, str(db), runs=1, seed=7, args={"rounds": 3})
-    run = res.runs[0]
+    whole: list[RunResult] = []
+    collect([spec], GRIP_PLAN, str(db), runs=1, seed=7, args={"rounds": 3}, on_run=whole.append)
+    (run,) = whole  # the run's experiences and task tree: the summary of collect keeps neither
     tasks = {t.id: t for t in run.summary.tasks}
     exps = run.experiences
     assert len(exps) == 3
@@ -62,8 +63,9 @@ def test_agenda_ranks_the_hard_grip_context_first(grip_store: str, tmp_path: Pat
     assert all(e.value("robot", "begin") is not None and e.value("duration") > 0 for e in exps)
     n_grips = sum(1 for t in run.summary.tasks if t.name == "grip")
     assert n_grips == 6  # the reachable grips ran too, and were not recorded
-    other = collect([spec], ROOT / "plans" / "set_table.yaml", str(db), runs=1)
-    assert other.runs[0].experiences == ()  # grips of other contexts are not recorded
+    other: list[RunResult] = []
+    collect([spec], ROOT / "plans" / "set_table.yaml", str(db), runs=1, on_run=other.append)
+    assert other[0].experiences == ()  # grips of other contexts are not recorded
 
 
 def test_agenda_options_and_errors(grip_store: str, tmp_path: Path) -> None:
@@ -164,7 +166,8 @@ def test_hierarchical_place_phha_on_the_kitchen(place_kitchen_store: str, tmp_pa
 #: calibrated: a first-order chain over the modes lets the number of navigations vary
 #: geometrically where the plan fixes it at 7 (predicted sd ~110 s against ~0.5 s
 #: observed; docs/behaviour.md). The `sequences` chain (observed mode sequences) keeps
-#: the plan's structure and gives a spread of the order of the training runs' own.
+#: the plan's structure and gives a spread of the order of the training runs' own; the
+#: model's held-out check makes it the default (issue 17).
 PLAN_TOL = 0.10
 
 
@@ -172,7 +175,7 @@ def test_plan_level_phha_predicts_the_total_duration(tmp_path: Path, monkeypatch
     store = str(tmp_path / "episodes.db")
     spec = ROOT / "specs" / "set_table_episode.yaml"
     res = collect([spec], ROOT / "plans" / "set_table.yaml", store, runs=6, seed=0)
-    assert all(str(r.summary.status) == "succeeded" for r in res.runs)
+    assert all(str(r.status) == "succeeded" for r in res.runs)
     model_file = tmp_path / "set_table.json"
     m = learn_model("set-table", store, out=model_file).model
     assert set(m["nodes"]) == {"set-table", "set-table/navigation", "set-table/grip", "set-table/release"}
@@ -180,6 +183,8 @@ def test_plan_level_phha_predicts_the_total_duration(tmp_path: Path, monkeypatch
     monkeypatch.chdir(ROOT)
     cal = compare(model_file, ROOT / "plans" / "set_table.yaml", 4, str(tmp_path / "fresh.db"), seed=100)
     assert cal["spec"].endswith("set_table_episode.yaml") and cal["observed"]["n"] == 4
+    # the default chain is the model's held-out choice (issue 17); 4 runs are too few for KS
+    assert cal["chain"] == "sequences" and cal["calibration_n"] == 4 and cal["ks_pvalue"] is None
     assert abs(cal["mean_relative_error"]) <= PLAN_TOL, cal
     assert cal["failure_rate_error"] == pytest.approx(0.0, abs=0.1)
     # drawing whole observed mode sequences keeps the plan's structure: the same mean,

@@ -261,7 +261,7 @@ def test_run_records_driven_path_for_world_show(tmp_path: Path) -> None:
     from roll_cli.store import open_store
 
     with open_store(str(db), create=False) as store:
-        path = store.robot_path(1, "robot-path")
+        path = store.pose_track(1, ["robot-path"])
     assert len(path) > 50  # 2 Hz over a 100+ s run
     steps = [((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2) ** 0.5 for a, b in zip(path, path[1:], strict=False)]
     assert max(steps) < 0.6 / 2 + 0.05  # never faster than the top speed at 2 Hz: nothing teleports

@@ -120,7 +120,7 @@ def test_first_opens_race_postgres(pg_available: bool) -> None:
 def _second_writer(db: str, created: Any, opened: Any, failed: Any) -> None:
     """Open the store another process just created, wait until that one has failed,
     then write (as a second collector would)."""
-    from roll_cli.stages.run import open_for_writing
+    from roll_cli.stages.session import open_for_writing
 
     created.wait(30)
     with open_for_writing(db) as s:
@@ -138,7 +138,7 @@ def test_a_failed_creator_never_deletes_a_store_another_process_has_open(tmp_pat
     import multiprocessing as mp
 
     from roll_cli.core.errors import SpecError
-    from roll_cli.stages.run import open_for_writing
+    from roll_cli.stages.session import open_for_writing
 
     db = str(tmp_path / "new.db")
     ctx = mp.get_context("spawn")

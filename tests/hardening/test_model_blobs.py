@@ -290,3 +290,278 @@ def test_plan_calling_a_bomb_model_gets_no_model(trained: Project, tmp_path: Pat
         why = c.execute("select failure_message from tasks where failure_class = 'no-model' "
                         "order by run_id desc limit 1").fetchone()[0]
     assert "refused" in why and "schema.json" in why and "\n" not in why, why
+
+
+# -- the paper's learners (issue 17): the widened trust list is exact ---------------
+
+def _fit_paper(kind: str):  # noqa: ANN202 - any fitted estimator
+    """A small fitted model of each learner the paper names, and of a few variants whose
+    dumps need the other listed types (losses, distance metrics, kernels)."""
+    import numpy as np
+    from sklearn.ensemble import HistGradientBoostingRegressor, RandomForestRegressor
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process import kernels as K
+    from sklearn.neighbors import KNeighborsRegressor
+    from sklearn.neural_network import MLPClassifier, MLPRegressor
+    from sklearn.pipeline import Pipeline
+    from sklearn.preprocessing import StandardScaler
+    from sklearn.svm import SVC, SVR
+
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(80, 3))
+    y = 2 * X[:, 0] + rng.normal(size=80) * 0.1
+    made = {
+        "mlp": lambda: MLPRegressor(hidden_layer_sizes=(4,), max_iter=20, random_state=0),
+        "mlp-sgd": lambda: MLPRegressor(hidden_layer_sizes=(4,), solver="sgd", max_iter=20, random_state=0),
+        "mlp-classifier": lambda: MLPClassifier(hidden_layer_sizes=(4,), max_iter=20, random_state=0),
+        "svr": lambda: Pipeline([("scale", StandardScaler()), ("svr", SVR())]),
+        "svc": lambda: Pipeline([("scale", StandardScaler()), ("svc", SVC(probability=True))]),
+        "hgb": lambda: HistGradientBoostingRegressor(max_iter=5, random_state=0),
+        "hgb-absolute": lambda: HistGradientBoostingRegressor(max_iter=5, loss="absolute_error"),
+        "hgb-quantile": lambda: HistGradientBoostingRegressor(max_iter=5, loss="quantile", quantile=0.9),
+        "hgb-poisson": lambda: HistGradientBoostingRegressor(max_iter=5, loss="poisson"),
+        "hgb-gamma": lambda: HistGradientBoostingRegressor(max_iter=5, loss="gamma"),
+        "knn": lambda: KNeighborsRegressor(),
+        "knn-manhattan": lambda: KNeighborsRegressor(p=1),
+        "knn-minkowski": lambda: KNeighborsRegressor(p=3),
+        "knn-chebyshev": lambda: KNeighborsRegressor(metric="chebyshev"),
+        "gpr": lambda: GaussianProcessRegressor(),
+        "gpr-kernels": lambda: GaussianProcessRegressor(
+            kernel=K.ConstantKernel() * K.Matern() + K.RationalQuadratic() + K.DotProduct() ** 2 + K.WhiteKernel(),
+            alpha=1.0),
+        "forest": lambda: RandomForestRegressor(n_estimators=3, random_state=0),
+    }
+    est = made[kind]()
+    target = (y > 0).astype(int) if kind in ("mlp-classifier", "svc") else y
+    if kind in ("hgb-poisson", "hgb-gamma"):
+        target = np.abs(y) + 0.1
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return est.fit(X, target)
+
+
+PAPER_KINDS = ["mlp", "mlp-sgd", "mlp-classifier", "svr", "svc", "hgb", "hgb-absolute", "hgb-quantile",
+               "hgb-poisson", "hgb-gamma", "knn", "knn-manhattan", "knn-minkowski", "knn-chebyshev", "gpr",
+               "gpr-kernels", "forest"]
+
+
+@pytest.fixture(scope="module")
+def paper_blobs() -> dict[str, tuple[bytes, type]]:
+    from roll_cli.learning.models import dump_model
+
+    out = {}
+    for kind in PAPER_KINDS:
+        est = _fit_paper(kind)
+        out[kind] = (dump_model(est), type(est))
+    return out
+
+
+@pytest.mark.parametrize("kind", PAPER_KINDS)
+def test_paper_learners_load_with_the_trusted_loader(kind: str, paper_blobs: dict[str, tuple[bytes, type]]) -> None:
+    import numpy as np
+
+    blob, cls = paper_blobs[kind]
+    model = load_model(blob, cls)
+    assert type(model) is cls
+    assert np.all(np.isfinite(model.predict(np.zeros((2, 3)))))
+
+
+def test_every_listed_type_is_in_some_model(paper_blobs: dict[str, tuple[bytes, type]]) -> None:
+    """The list is reviewed, not grown by guessing: every type it names (but the old
+    ones) is in the dump of one of the learners above."""
+    import json as _json
+
+    from roll_cli.learning.models import TRUSTED_PLAIN_TYPES, TRUSTED_SUPPORT_TYPES
+
+    seen: set[str] = set()
+    for blob, _ in paper_blobs.values():
+        text = zipfile.ZipFile(io.BytesIO(blob)).read("schema.json").decode()
+        stack = [_json.loads(text)]
+        while stack:
+            o = stack.pop()
+            if isinstance(o, dict):
+                if "__module__" in o and "__class__" in o:
+                    seen.add(f"{o['__module__']}.{o['__class__']}")
+                stack.extend(o.values())
+            elif isinstance(o, list):
+                stack.extend(o)
+    added = {t for t in TRUSTED_SUPPORT_TYPES | TRUSTED_PLAIN_TYPES
+             if t.startswith(("sklearn.neural_network.", "sklearn.ensemble._hist", "sklearn.gaussian_process.",
+                              "numpy.uint64", "numpy.random._generator.", "sklearn._loss.loss.AbsoluteError",
+                              "sklearn._loss.loss.Pinball", "sklearn._loss.loss.HalfPoisson",
+                              "sklearn._loss.loss.HalfGamma", "sklearn._loss.link.LogLink"))
+             or t.endswith(("ManhattanDistance64", "MinkowskiDistance64", "ChebyshevDistance64"))}
+    assert len(added) >= 20
+    assert added - seen == set()
+
+
+def _schema_edit(blob: bytes, change) -> bytes:  # noqa: ANN001
+    """The archive with its schema.json changed by ``change`` (members stored as is)."""
+    import json as _json
+
+    zin = zipfile.ZipFile(io.BytesIO(blob))
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w") as zout:
+        for name in zin.namelist():
+            data = zin.read(name)
+            if name == "schema.json":
+                schema = _json.loads(data)
+                change(schema)
+                data = _json.dumps(schema).encode()
+            zout.writestr(name, data)
+    return out.getvalue()
+
+
+def _nodes(schema: object):  # noqa: ANN202 - the schema's object nodes
+    stack = [schema]
+    while stack:
+        o = stack.pop()
+        if isinstance(o, dict):
+            if "__class__" in o:
+                yield o
+            stack.extend(o.values())
+        elif isinstance(o, list):
+            stack.extend(o)
+
+
+def _rename(module: str, cls: str, to_module: str, to_cls: str):  # noqa: ANN202
+    def change(schema: dict) -> None:
+        hits = [n for n in _nodes(schema) if n.get("__module__") == module and n["__class__"] == cls]
+        assert hits, (module, cls)
+        for n in hits:
+            n["__module__"], n["__class__"] = to_module, to_cls
+    return change
+
+
+MARKER_17 = Path("/tmp/roll-h10-pwned")
+
+
+def _json_str(text: str, i: int) -> dict:
+    import json as _json
+
+    return {"__class__": "str", "__module__": "builtins", "__loader__": "JsonNode", "content": _json.dumps(text),
+            "is_json": True, "__id__": 10**9 + i}
+
+
+def _reduce_trick(module: str, cls: str):  # noqa: ANN202
+    """Replace the MLP's optimizer by a skops reduce node that calls ``module.cls`` with a
+    shell command (what a pickle ``__reduce__`` does)."""
+    def change(schema: dict) -> None:
+        opt = next(n for n in _nodes(schema) if n["__class__"] == "AdamOptimizer")
+        opt.clear()
+        opt.update({"__class__": cls, "__module__": module, "__loader__": "ReduceNode", "__id__": 10**9,
+                    "__reduce__": {"args": {"__class__": "tuple", "__module__": "builtins",
+                                            "__loader__": "TupleNode", "__id__": 10**9 + 1,
+                                            "content": [_json_str(f"touch {MARKER_17}", 2)]}},
+                    "content": {"__class__": "dict", "__module__": "builtins", "__loader__": "DictNode",
+                                "__id__": 10**9 + 3, "content": {}}})
+    return change
+
+
+def _bit_generator(name: str):  # noqa: ANN202
+    import json as _json
+
+    def change(schema: dict) -> None:
+        gen = next(n for n in _nodes(schema) if n["__class__"] == "Generator")
+        gen["content"]["bit_generator"]["content"]["bit_generator"]["content"] = _json.dumps(name)
+    return change
+
+
+def _with_evil_attribute(blob: bytes) -> bytes:
+    """A fitted MLP with an attribute whose class pickles to ``os.system``."""
+    from roll_cli.learning.models import dump_model
+
+    est = _fit_paper("mlp")
+    est.evil_ = _Evil17()
+    return dump_model(est)
+
+
+class _Evil17:
+    def __reduce__(self) -> tuple:  # type: ignore[type-arg]
+        return (os.system, (f"touch {MARKER_17}",))
+
+
+def _other_types() -> dict[str, tuple[bytes, type]]:
+    """Real models whose dumps carry types outside the list: refused."""
+    import numpy as np
+    from sklearn.ensemble import HistGradientBoostingRegressor
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import PairwiseKernel
+    from sklearn.neighbors import KNeighborsRegressor
+
+    from roll_cli.learning.models import dump_model
+
+    rng = np.random.default_rng(1)
+    X = rng.normal(size=(60, 2))
+    y = X[:, 0]
+    Xc = np.c_[X, (X[:, 1] > 0).astype(float)]
+    made = {
+        "hgb with categorical features (functools.partial)":
+            HistGradientBoostingRegressor(max_iter=3, categorical_features=[2]).fit(Xc, y),
+        "knn with the haversine metric": KNeighborsRegressor(metric="haversine").fit(X, y),
+        "gpr with an unlisted kernel": GaussianProcessRegressor(kernel=PairwiseKernel()).fit(X, y),
+    }
+    return {k: (dump_model(v), type(v)) for k, v in made.items()}
+
+
+def test_types_outside_the_list_and_reduce_tricks_are_refused(paper_blobs: dict[str, tuple[bytes, type]]) -> None:
+    import pickle
+
+    MARKER_17.unlink(missing_ok=True)
+    mlp, mlp_cls = paper_blobs["mlp"]
+    hgb, hgb_cls = paper_blobs["hgb"]
+    gpr, gpr_cls = paper_blobs["gpr"]
+    knn, knn_cls = paper_blobs["knn"]
+    opt = "sklearn.neural_network._stochastic_optimizers"
+    cases: dict[str, tuple[bytes, type, str]] = {
+        # a sibling of a listed type in the same module: the list is by exact name
+        "optimizer renamed to its base class": (
+            _schema_edit(mlp, _rename(opt, "AdamOptimizer", opt, "BaseOptimizer")), mlp_cls, "BaseOptimizer"),
+        "tree predictor renamed to a grower": (
+            _schema_edit(hgb, _rename("sklearn.ensemble._hist_gradient_boosting.predictor", "TreePredictor",
+                                      "sklearn.ensemble._hist_gradient_boosting.grower", "TreeGrower")),
+            hgb_cls, "TreeGrower"),
+        "kernel renamed to CompoundKernel": (
+            _schema_edit(gpr, _rename("sklearn.gaussian_process.kernels", "RBF", "sklearn.gaussian_process.kernels",
+                                      "CompoundKernel")), gpr_cls, "CompoundKernel"),
+        "distance metric renamed to Haversine": (
+            _schema_edit(knn, _rename("sklearn.metrics._dist_metrics", "EuclideanDistance64",
+                                      "sklearn.metrics._dist_metrics", "HaversineDistance64")),
+            knn_cls, "HaversineDistance64"),
+        "uint64 renamed to numpy.memmap": (
+            _schema_edit(hgb, _rename("numpy", "uint64", "numpy", "memmap")), hgb_cls, "numpy.memmap"),
+        # the generator's bit generator is a name numpy looks up and calls
+        "bit generator named numpy.random.seed": (_schema_edit(hgb, _bit_generator("seed")), hgb_cls,
+                                                  "numpy.random.seed"),
+        # __reduce__ tricks: what pickle would call, through skops' reduce node
+        "reduce node calling os.system": (_schema_edit(mlp, _reduce_trick("os", "system")), mlp_cls, "os.system"),
+        "reduce node calling builtins.exec": (_schema_edit(mlp, _reduce_trick("builtins", "exec")), mlp_cls,
+                                              "builtins.exec"),
+        "reduce node calling a listed name's module": (
+            _schema_edit(mlp, _reduce_trick(opt, "np")), mlp_cls, f"{opt}.np"),
+        "attribute with a __reduce__ to os.system": (_with_evil_attribute(mlp), mlp_cls, "_Evil17"),
+        "a pickle of the model": (pickle.dumps(_fit_paper("mlp")), mlp_cls, "not a skops archive"),
+    }
+    for name, (blob, cls) in _other_types().items():
+        cases[name] = (blob, cls, "untrusted types")
+    for name, (blob, cls, why) in cases.items():
+        with pytest.raises(ModelRefused, match=why.replace(".", r"\.")):
+            load_model(blob, cls)
+        assert not MARKER_17.exists(), name
+
+
+def test_a_learner_whose_model_would_be_refused_stores_nothing() -> None:
+    """``roll learn``'s check: HistGradientBoosting with categorical features dumps a
+    ``functools.partial``; the learner is refused with the type named."""
+    import numpy as np
+    from sklearn.ensemble import HistGradientBoostingRegressor
+
+    from roll_cli.core.errors import LearningError
+    from roll_cli.learning.models import dump_loadable
+
+    X = np.c_[np.random.default_rng(2).normal(size=(40, 1)), np.arange(40) % 2]
+    est = HistGradientBoostingRegressor(max_iter=3, categorical_features=[1]).fit(X, X[:, 0])
+    with pytest.raises(LearningError, match="functools.partial"):
+        dump_loadable(est, HistGradientBoostingRegressor)

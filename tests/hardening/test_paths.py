@@ -348,7 +348,8 @@ PATH_PARAMS: dict[str, str] = {
 NOT_PATHS = {"plan_name", "args", "seed", "gui", "record_all", "trace", "json_out", "runs", "lock_wait",
              "fit_budget", "baseline", "min_count", "alpha", "correction", "force", "fmt", "run_id", "seeds",
              "iterations", "switch_at", "jobs", "artificial", "limit", "ref", "show_all", "automaton",
-             "spec_hash", "older_than", "keep_last", "sampler", "chain", "sim_runs", "allow_training_runs",
+             "spec_hash", "older_than", "keep_last", "models_keep", "model_name", "drop_task_trees",
+             "sampler", "chain", "sim_runs", "allow_training_runs",
              "strict", "abstraction", "version"}
 NAME_NOT_PATH = {"agenda plan", "model plan"}  # a plan's name (model: name or file, matched, never read)
 

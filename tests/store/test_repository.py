@@ -174,9 +174,9 @@ def test_dataframe_needs_pandas(store: ExperienceStore) -> None:
     assert len(df) == 2 and "robot@begin" in df.columns
 
 
-def test_robot_path(store: ExperienceStore) -> None:
+def test_pose_track_of_robot_poses(store: ExperienceStore) -> None:
     run_id, _, _ = _write(store)
-    assert store.robot_path(run_id) == [(1.0, 2.0), (2.0, 2.0), (3.0, -1.5), (4.0, -1.5)]
+    assert store.pose_track(run_id, store.pose_names(run_id, "robot")) == [(1.0, 2.0), (2.0, 2.0), (3.0, -1.5), (4.0, -1.5)]
 
 
 def test_abstract_rows_and_watermark(store: ExperienceStore) -> None:

@@ -201,7 +201,7 @@ def test_a_kitchen_collect_run_shows_the_path_around_the_furniture(store_url: st
     drawn = draw_world_map(None, tmp_path / "map.png", run_id=run_id, store_url=store_url)
     assert drawn.shows == "driven-path" and drawn.path_points > 50
     with open_store(store_url) as s:
-        path = s.robot_path(run_id, "robot-path")
+        path = s.pose_track(run_id, ["robot-path"])
     layout = load_layout(KITCHEN)
     boxes = [(f.pose.x - f.size[0] / 2, f.pose.y - f.size[1] / 2, f.pose.x + f.size[0] / 2, f.pose.y + f.size[1] / 2)
              for f in layout.furniture if f.kind in ("table", "chair")]

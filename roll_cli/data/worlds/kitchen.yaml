@@ -88,5 +88,4 @@ world:
     placement: 0.015        # m, std of object placement jitter
     actuation: 0.03         # relative std of executed vs commanded velocity
     perception_miss: 0.05   # probability a visible object is missed
-    perception_pose: 0.005  # m, std of perceived object positions
     wet_slip: 0.15          # extra relative velocity noise on a fully wet floor

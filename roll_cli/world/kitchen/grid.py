@@ -71,11 +71,6 @@ class OccupancyGrid:
         i, j = self.cell(x, y)
         return bool((self.static_free if free is None else free)[i, j])
 
-    def clearance_at(self, x: float, y: float) -> float:
-        """Distance from (x, y) to the nearest static obstacle."""
-        i, j = self.cell(x, y)
-        return float(self.clearance[i, j])
-
     def with_discs(self, discs: Sequence[tuple[float, float, float]]) -> np.ndarray:
         """The free mask with discs (x, y, radius: already including the robot's) blocked."""
         free = self.static_free.copy()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -167,7 +168,6 @@ class Noise:
     placement: float = 0.015
     actuation: float = 0.03
     perception_miss: float = 0.05
-    perception_pose: float = 0.005
     wet_slip: float = 0.15
 
 
@@ -428,7 +428,10 @@ def load_layout(path: str | Path | None = None) -> Layout:
             lo, hi = getattr(person, key)
             if hi < lo:
                 raise err(f"person.{key} must be [min, max] with min <= max", ["person", key])
-    noise = Noise(**_pick(w.get("noise", {}), ("placement", "actuation", "perception_miss", "perception_pose",
-                                                "wet_slip")))
+    nd = w.get("noise", {})
+    if "perception_pose" in nd:  # deprecated: accepted so that older layout files still load
+        warnings.warn(f"{file}:{line_of(doc, ['world', 'noise', 'perception_pose'])}: noise.perception_pose is "
+                      "deprecated and ignored (the world never used it); delete it", FutureWarning, stacklevel=2)
+    noise = Noise(**_pick(nd, ("placement", "actuation", "perception_miss", "wet_slip")))
     return Layout(w["name"], file, room, physics, robot, tuple(furniture), places, tuple(objects),
                   tuple(zones), person, noise)
