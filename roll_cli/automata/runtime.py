@@ -23,13 +23,10 @@ Semantics (the contract the tests check; see ``docs/automata.md``):
   first evaluation that sees the edge.
 * A guard is evaluated at each would-be begin; when false, that activation does not
   count: no experience, no occurrence number, no children.
-* A positional anchor (``go-to[2]``, ``place-object/go-to[2]``) matches the n-th task
-  that the rest of the anchor matches among the tasks begun inside the same enclosing
-  plan call (the nearest enclosing plan task; the run, for the root task). Every
-  matching task counts, whether or not the automaton then activates for it (its parent,
-  its guard); a task that a ``with-retry`` or ``loop`` begins again counts again. The
-  counting hooks (:meth:`AutomataListener._begin_counting`) replace the plain ones only
-  when a spec has a positional anchor.
+* A positional anchor (``place-object/go-to[2]``) matches the n-th task the rest of it
+  matches among those begun in the same enclosing plan call (the run, for the root).
+  Every matching task counts, activated or not (parent, guard); a repeated one counts
+  again. Only a spec with one swaps in the counting hooks (``_begin_counting``).
 * Interval data is sampled at the begin event (seq 0), then at the first tick at or
   after each multiple of ``1/rate`` since the begin (seq 1, 2, ...). A rate above the
   tick rate gives one sample per tick.
@@ -55,7 +52,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from roll_cli.core.enums import DataEvent, TaskStatus
+from roll_cli.core.enums import DataEvent, TaskKind, TaskStatus
 from roll_cli.core.records import (
     EMPTY,
     Datum,
@@ -71,9 +68,11 @@ from roll_cli.core.records import (
 from roll_cli.expr import Compiled, Function
 from roll_cli.plan.listener import PlanListener
 
-from .anchors import PLANLIKE, _Families
+from .anchors import _Families
 from .spec import AutomatonSpec, ExperienceSpec, recompile
 from .state import AutomatonError, _Activation, _check_number, _Node, _Watch, snapshot
+
+_PLAN, _PRIMITIVE = TaskKind.PLAN, TaskKind.PRIMITIVE
 
 #: Slack when comparing simulated times (float accumulation of dt).
 EPS = 1e-9
@@ -206,19 +205,20 @@ class AutomataListener(PlanListener):
         self._match(event, named)
 
     def _begin_counting(self, event: TaskBegan) -> None:
-        """:meth:`on_task_begin` when a spec has positional anchors: it also counts, per
-        enclosing plan call, the tasks each positional anchor matches."""
+        """:meth:`on_task_begin` that also counts, per enclosing plan call, the tasks
+        each positional anchor matches."""
         task = event.task
         tid, pid = task.id, task.parent_id
         self._parent_of[tid] = pid
         call_of = self._call_of
         call = call_of.get(pid, 0) if pid is not None else 0  # the enclosing plan call (0: the run)
-        call_of[tid] = tid if task.kind in PLANLIKE else call
+        kind = task.kind
+        call_of[tid] = tid if (kind is _PLAN or kind is _PRIMITIVE) else call
         extra: list[_Node] | None = None
         path = task.path
         for node in self._positional:
             kinds = node.kinds
-            if (kinds is None or task.kind in kinds) and node.regex.match(path):  # type: ignore[union-attr]
+            if (kinds is None or kind in kinds) and node.regex.match(path):  # type: ignore[union-attr]
                 counts = self._nth.get(call)
                 if counts is None:
                     counts = self._nth[call] = {}
@@ -233,8 +233,7 @@ class AutomataListener(PlanListener):
         self._match(event, named, extra)
 
     def _end_counting(self, event: TaskEnded) -> None:
-        """:meth:`on_task_end` when a spec has positional anchors: a plan call's counts
-        go with it."""
+        """:meth:`on_task_end`; a plan call's counts go with it."""
         tid = event.task.id
         self._call_of.pop(tid, None)
         self._nth.pop(tid, None)

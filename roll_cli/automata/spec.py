@@ -98,13 +98,15 @@ class AutomatonSpec:
     rate_line: int | None = None
 
     def to_json(self) -> dict[str, Any]:
-        """Plain data for ``roll spec show --json``: the anchor, the data (name, event,
-        expression, line) and the children."""
+        """Plain data for ``roll spec show --json``: the anchor (with ``position`` for a
+        positional one), the data (name, event, expression, line) and the children."""
         inv = self.invariant
+        anchor: dict[str, Any] = {"kind": inv.kind.value, "target": inv.target, "fluent": inv.fluent}
+        if inv.position is not None:  # only a positional anchor has the key
+            anchor["position"] = inv.position
         return {
             "name": self.name, "path": self.path, "line": self.line,
-            "anchor": {"kind": inv.kind.value, "target": inv.target, "position": inv.position,
-                       "fluent": inv.fluent},
+            "anchor": anchor,
             "guard": self.guard.source if self.guard is not None else None,
             "data": [{"name": d.name, "event": d.event.value, "expr": d.source, "line": d.line}
                      for d in (*self.begin, *self.end, *self.interval)],

@@ -69,18 +69,23 @@ def make_problem(spec: LearningSpec, conversion: InputConverter, experience: str
     """Check a spec against its conversion and build the problem.
 
     Raises:
-        SpecError: the conversion does not provide the spec's parameters and features, or
-            ``output: probability`` with a learner that is no classifier.
+        SpecError: the conversion does not provide the spec's parameters and features, a
+            learner or params that :func:`~roll_cli.learning.models.make_learner` refuses,
+            or ``output: probability`` with a learner that is no classifier.
     """
     if tuple(conversion.params) != spec.params or tuple(conversion.feature_names) != spec.features:
         raise SpecError("the input conversion does not match the function's parameters and features",
                         file=spec.file, line=spec.line("function"))
+    from roll_cli.learning.models import make_learner
+
+    # the learner and its params (and the objects they construct, e.g. a Pipeline's steps)
+    # are checked here, so `roll spec validate` and `roll learn` refuse them before any store
+    est = make_learner(spec.learner, spec.learner_params, file=spec.file,
+                       line=spec.line("learner.params") or spec.line("learner"))
     if spec.output is Output.PROBABILITY:
         from sklearn.base import is_classifier
 
-        from roll_cli.learning.models import make_learner
-
-        if not is_classifier(make_learner(spec.learner, spec.learner_params, file=spec.file)):
+        if not is_classifier(est):
             raise SpecError("output: probability needs a classifier learner", file=spec.file,
                             line=spec.line("output"))
     h = hashlib.sha256(f"{spec.doc_hash}\0{experience_hash}".encode()).hexdigest()

@@ -29,7 +29,7 @@ from roll_cli.core.errors import LearningError, SpecError
 from roll_cli.core.records import Experience
 from roll_cli.evaluation import PredictorScore, score
 from roll_cli.stages.learn import learned_functions_for
-from roll_cli.stages.run import RunResult, execute, load_specs
+from roll_cli.stages.run import RunResult, effective_rates, execute, load_specs
 from roll_cli.stages.session import StoreSink, open_session
 from roll_cli.store.rows import RunRow
 
@@ -346,7 +346,8 @@ def _run_evaluation(store: ExperienceStore, scored: Sequence[_Scored], source: _
                                   world=session.world.name, seeds=seeds, args=args)
         if not held_out.clean and not allow_training_runs:
             raise TrainingRunsError(held_out.message())
-        results = execute(session, StoreSink(store), plan, args, seeds, automata=listener, store_experiences=False,
+        sink = StoreSink(store, tick=session.world.dt, rates=effective_rates(specs, session.world.dt))
+        results = execute(session, sink, plan, args, seeds, automata=listener, store_experiences=False,
                           command=command)
     finally:
         session.close()

@@ -16,6 +16,17 @@ Iterations ``1..switch_at`` run ``set-the-table``, later ones ``cook-pasta``. Ea
 has its own store (``OUT/stores/seed-N.db``), so seeds can run in parallel. Seeds of the
 runs are derived, never picked: natural ``10000*seed + i``, artificial
 ``10000*seed + 1000 + i``, evaluation ``10000*seed + 2000 + i``.
+
+**Claim 3's second reading.** At iteration ``switch_at + 1``, before step 1 adds the
+first cooking run to the training set, the iteration-``switch_at`` trees are scored on
+that iteration's evaluation run (the same seed, so the same run: the world is
+deterministic per seed, and the check is recorded as ``replayed``). These rows go to
+``second-reading.csv``, not to ``figure7.csv``: they are not a point of the protocol's
+figure (docs/figure7.md).
+
+**Robustness.** Over several seeds, ``report.md``, the terminal table and ``--json``
+give per claim on how many seeds it holds and the pooled ratio with a bootstrap
+interval over seeds (:mod:`roll_cli.evaluation.robustness`).
 """
 
 from __future__ import annotations
@@ -39,8 +50,10 @@ from roll_cli.evaluation.figure7 import (
     check_claims,
     plot,
     report,
+    second_reading,
     write_csv,
 )
+from roll_cli.evaluation.robustness import ClaimRobustness, robustness, robustness_markdown
 
 # The protocol's specs and plans: the ones shipped with roll (package data), wherever
 # roll runs from.
@@ -52,6 +65,8 @@ MODELS = {NATURAL: shipped("specs", "learn/navigation_time_natural.yaml"),
 BASELINE = "programmed_navigation_time"
 PLANS = {"set-the-table": shipped("plans", "set_table.yaml"), "cook-pasta": shipped("plans", "cook_pasta.yaml")}
 ARTIFICIAL_PLAN = shipped("plans", "random_navigation.yaml")
+#: The second reading's rows (iteration-``switch_at`` trees on iteration ``switch_at + 1``).
+SECOND_READING_CSV = "second-reading.csv"
 
 
 @dataclass
@@ -64,6 +79,14 @@ class Figure7Result:
     wall_s: float
     seeds: list[int] = field(default_factory=list)
     command: str = ""
+    #: Claim 3's second reading: the iteration-``switch_at`` trees on iteration
+    #: ``switch_at + 1``'s evaluation run (empty without iterations after the switch).
+    second_rows: list[Row] = field(default_factory=list)
+    second: Claim | None = None
+    #: Per claim over the seeds (and ``3b``, the second reading).
+    robustness: list[ClaimRobustness] = field(default_factory=list)
+    #: Seeds whose second-reading evaluation did not replay the protocol's run exactly.
+    not_replayed: list[int] = field(default_factory=list)
 
     @property
     def passed(self) -> bool:
@@ -77,11 +100,25 @@ class Figure7Result:
             "passed": self.passed,
             "claims": [{"number": c.number, "claim": c.text, "measured": c.measured, "pass": c.passed}
                        for c in self.claims],
+            "second_reading": None if self.second is None else {
+                "claim": self.second.label, "text": self.second.text, "measured": self.second.measured,
+                "pass": self.second.passed, "replayed": not self.not_replayed,
+                "rows": [asdict(r) for r in self.second_rows]},
+            "robustness": [r.to_json() for r in self.robustness],
             "rows": [asdict(r) for r in self.rows],
         }
 
     def table(self) -> Any:
-        """The claims as a rich table."""
+        """The claims as a rich table; with several seeds followed by
+        :meth:`robustness_table`."""
+        from rich.console import Group
+
+        if len(self.seeds) > 1 and self.robustness:
+            return Group(self.claims_table(), self.robustness_table())
+        return self.claims_table()
+
+    def claims_table(self) -> Any:
+        """The claims (and claim 3's second reading) as a rich table."""
         from rich.table import Table
 
         t = Table(title=f"Figure 7 claims (seeds {', '.join(map(str, self.seeds))}; {self.wall_s:.0f} s)")
@@ -89,14 +126,32 @@ class Figure7Result:
         t.add_column("claim")
         t.add_column("measured")
         t.add_column("result")
-        for c in self.claims:
-            t.add_row(str(c.number), c.text, c.measured, "[green]PASS[/]" if c.passed else "[red]FAIL[/]")
+        for c in [*self.claims, *([self.second] if self.second is not None else [])]:
+            t.add_row(c.label, c.text, c.measured, "[green]PASS[/]" if c.passed else "[red]FAIL[/]")
+        return t
+
+    def robustness_table(self) -> Any:
+        """Per claim over the seeds, as a rich table (80 columns)."""
+        from rich.table import Table
+
+        t = Table(title=f"robustness over {len(self.seeds)} seeds (bootstrap 90 % interval over seeds)")
+        for col in ("#", "ratio tested", "holds on", "pooled", "90 % interval"):
+            t.add_column(col)
+        for r in self.robustness:
+            style = "green" if r.holds == r.seeds else "red" if r.holds == 0 else "yellow"
+            t.add_row(r.label, f"{r.ratio_name} {r.test}", f"[{style}]{r.holds} of {r.seeds}[/]",
+                      f"{r.pooled_ratio:.2f}", f"{r.ci_low:.2f}–{r.ci_high:.2f}")
         return t
 
 
 def plan_for(iteration: int, switch_at: int) -> str:
     """The household plan of an iteration."""
     return "set-the-table" if iteration <= switch_at else "cook-pasta"
+
+
+def _actuals(ev: Any) -> list[float]:
+    """The actual durations of an evaluation's tasks, in order."""
+    return [p.actual for p in ev.predictions]
 
 
 def _collect_artificial(store: str, seed: int, n: int, world: str | None = None) -> int:
@@ -107,12 +162,24 @@ def _collect_artificial(store: str, seed: int, n: int, world: str | None = None)
     return sum(c["activations"] for c in res.counts().values())
 
 
+@dataclass
+class SeedRows:
+    """One seed's rows: the protocol's, and claim 3's second reading's."""
+
+    rows: list[Row]
+    second: list[Row] = field(default_factory=list)
+    #: Whether the second reading's evaluation run gave the same actual durations as the
+    #: protocol's evaluation run of that iteration (True when there is none).
+    replayed: bool = True
+
+
 def run_seed(seed: int, *, iterations: int, switch_at: int, out: Path, artificial: int = 30,
              parallel_artificial: bool = False, world: str | None = None,
-             on_iteration: Callable[[int, int], None] | None = None) -> list[Row]:
+             on_iteration: Callable[[int, int], None] | None = None) -> SeedRows:
     """The whole protocol for one seed, on its own fresh store, in ``world`` (a layout
     file, a shipped world's name, ``toy``; ``None``: the default kitchen) for every
-    stage. Returns its rows."""
+    stage, with claim 3's second reading at iteration ``switch_at + 1`` (module doc).
+    Returns its rows."""
     from roll_cli.stages.abstract import abstract
     from roll_cli.stages.evaluate import evaluate
     from roll_cli.stages.learn import learn
@@ -123,11 +190,24 @@ def run_seed(seed: int, *, iterations: int, switch_at: int, out: Path, artificia
     _replace_seed_store(db)
     store = str(db)
     rows: list[Row] = []
+    second: list[Row] = []
+    before_actuals: list[float] | None = None
+    replayed = True
+    names = {"navigation_time_natural": NATURAL, "navigation_time_artificial": ARTIFICIAL, BASELINE: PROGRAMMED}
     base = 10_000 * seed
     pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) if parallel_artificial else None
     try:
         for i in range(1, iterations + 1):
             plan = plan_for(i, switch_at)
+            if i == switch_at + 1 and i > 1:
+                # the second reading: the trees of iteration switch_at, before any cooking run
+                pre = evaluate([str(MODELS[NATURAL]), str(MODELS[ARTIFICIAL])], PLANS[plan], store,
+                               baselines=[BASELINE], seed=base + 2000 + i, command="experiment", world_file=world,
+                               names=names, evaluation_name="figure7-second-reading")
+                before_actuals = _actuals(pre)
+                for name in (PROGRAMMED, NATURAL, ARTIFICIAL):
+                    sc = pre.score(name)
+                    second.append(Row(seed, i, plan, name, sc.n_train or 0, sc.mae))
             fut: Future[int] | None = None
             if pool is not None:
                 fut = pool.submit(_collect_artificial, store, base + 1000 + i, artificial, world)
@@ -142,9 +222,9 @@ def run_seed(seed: int, *, iterations: int, switch_at: int, out: Path, artificia
             n_train = {name: learn(spec, store).n_rows for name, spec in MODELS.items()}
             ev = evaluate([str(MODELS[NATURAL]), str(MODELS[ARTIFICIAL])], PLANS[plan], store,
                           baselines=[BASELINE], seed=base + 2000 + i, command="experiment", world_file=world,
-                          names={"navigation_time_natural": NATURAL, "navigation_time_artificial": ARTIFICIAL,
-                                 BASELINE: PROGRAMMED},
-                          evaluation_name="figure7")
+                          names=names, evaluation_name="figure7")
+            if before_actuals is not None and i == switch_at + 1:
+                replayed = before_actuals == _actuals(ev)
             for name in (PROGRAMMED, NATURAL, ARTIFICIAL):
                 rows.append(Row(seed, i, plan, name, n_train.get(name, 0), ev.score(name).mae))
             if on_iteration is not None:
@@ -152,7 +232,7 @@ def run_seed(seed: int, *, iterations: int, switch_at: int, out: Path, artificia
     finally:
         if pool is not None:
             pool.shutdown()
-    return rows
+    return SeedRows(rows, second, replayed)
 
 
 def seed_store(out: Path, seed: int) -> Path:
@@ -183,14 +263,15 @@ def check_figure7_outputs(seeds: Sequence[int], out: Path, *, force: bool) -> No
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out {out} is not a directory")
     policy = OutputPolicy(force)
-    check_outputs([out / "figure7.csv", out / "figure7.png", out / "report.md"], policy, what="result file")
+    check_outputs([out / "figure7.csv", out / "figure7.png", out / "report.md", out / SECOND_READING_CSV], policy,
+                  what="result file")
     for s in seeds:
         db = seed_store(out, s)
         check_outputs([db], policy, what="seed store")
         inspect_sqlite_file(db)  # refuses a file that is not a roll store, even with --force
 
 
-def _worker(seed: int, kwargs: dict[str, Any], queue: Any) -> list[Row]:
+def _worker(seed: int, kwargs: dict[str, Any], queue: Any) -> SeedRows:
     return run_seed(seed, on_iteration=lambda s, i: queue.put((s, i)), **kwargs)
 
 
@@ -304,7 +385,7 @@ def figure7(seeds: Sequence[int], *, iterations: int = 30, switch_at: int = 15, 
     t0 = time.perf_counter()
     kwargs = {"iterations": iterations, "switch_at": switch_at, "out": out, "artificial": artificial,
               "world": world}
-    rows: list[Row] = []
+    results: list[SeedRows] = []
     total = iterations * len(seeds)
     if jobs > 1 and len(seeds) > 1:
         ctx = mp.get_context("spawn")
@@ -322,24 +403,60 @@ def figure7(seeds: Sequence[int], *, iterations: int = 30, switch_at: int = 15, 
                         continue
                     done += 1
                     tick(s, i)
-                for f in futs:
-                    rows.extend(f.result())
+                results = [f.result() for f in futs]
     else:
-        for s in seeds:
-            rows.extend(run_seed(s, parallel_artificial=jobs > 1, on_iteration=tick, **kwargs))
+        results = [run_seed(s, parallel_artificial=jobs > 1, on_iteration=tick, **kwargs) for s in seeds]
+    rows = [r for res in results for r in res.rows]
+    second_rows = [r for res in results for r in res.second]
+    not_replayed = [s for s, res in zip(seeds, results, strict=True) if not res.replayed]
     claims = check_claims(rows, switch_at=switch_at, iterations=iterations)
+    second = second_reading(rows, second_rows, switch_at=switch_at)
+    robust = robustness(rows, second_rows, switch_at=switch_at, iterations=iterations)
     wall = time.perf_counter() - t0
     policy = OutputPolicy(force)
     with atomic_path(out / "figure7.csv", policy, what="result file") as tmp:
         write_csv(rows, tmp)
+    if second_rows:
+        with atomic_path(out / SECOND_READING_CSV, policy, what="result file") as tmp:
+            write_csv(second_rows, tmp)
     with atomic_path(out / "figure7.png", policy, what="result file") as tmp:
         plot(rows, tmp, switch_at=switch_at if iterations > switch_at else None)
     command = figure7_command(seeds, iterations=iterations, switch_at=switch_at, artificial=artificial, jobs=jobs,
                               world=world, out=out, strict=strict)
     header = f"`{command}`: {wall:.0f} s wall on this machine."
+    notes = _notes(second, robust, not_replayed, switch_at)
     with atomic_path(out / "report.md", policy, what="result file") as tmp:
-        report(rows, claims, tmp, header=header, exit_note=_exit_note(claims, strict))
-    return Figure7Result(rows=rows, claims=claims, out=out, wall_s=wall, seeds=seeds, command=command)
+        report(rows, claims, tmp, header=header, exit_note=_exit_note(claims, strict), notes=lambda: notes)
+    return Figure7Result(rows=rows, claims=claims, out=out, wall_s=wall, seeds=seeds, command=command,
+                         second_rows=second_rows, second=second, robustness=robust, not_replayed=not_replayed)
+
+
+def _notes(second: Claim | None, robust: Sequence[ClaimRobustness], not_replayed: Sequence[int],
+           switch_at: int) -> str:
+    """``report.md``'s sections after the claims: claim 3's second reading, and the
+    robustness over seeds."""
+    parts: list[str] = []
+    if second is not None:
+        replay = ("the same run as the protocol's evaluation run of that iteration (identical actual durations)"
+                  if not not_replayed else
+                  f"NOT an exact replay of the protocol's evaluation run for seed(s) "
+                  f"{', '.join(map(str, not_replayed))}")
+        parts += ["## Claim 3, second reading (not the protocol's figure)", "",
+                  f"The paper's sentence: the tree \"only trained with experience from the set the table plan\" "
+                  f"presented with the new plan. In the protocol, step 1 of iteration {switch_at + 1} already "
+                  f"trains on one cooking run before the evaluation (claim 3 above). This second reading scores "
+                  f"the iteration-{switch_at} trees on iteration {switch_at + 1}'s evaluation run, "
+                  f"{replay}; rows in `{SECOND_READING_CSV}`.", "",
+                  f"- 3b. {second.text}: {second.measured}: "
+                  f"{'holds' if second.passed else 'does not hold'} (pooled over the seeds).", ""]
+    if robust:
+        n = robust[0].seeds
+        parts += [f"## Robustness over {n} seed{'s' if n != 1 else ''}", "",
+                  "Per claim: on how many seeds it holds (checked on each seed's rows alone), the pooled ratio "
+                  "(all seeds' rows, as in the claims table), and a 90 % percentile bootstrap interval of the "
+                  "pooled ratio over seeds (2000 resamples of the seeds with replacement, bootstrap seed 0).",
+                  "", robustness_markdown(robust)]
+    return "\n".join(parts)
 
 
 def _exit_note(claims: Sequence[Claim], strict: bool) -> str:

@@ -414,11 +414,13 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
             if plan_name:
                 session.library.get(plan_name)
             automata = AutomataListener(specs, functions=session.functions, fluents=session.world) if specs else None
-            recorders, trace_rows = _path_trace(session) if trace else ([], [])
+            recorders, trace_rows, trace_specs = _path_trace(session) if trace else ([], [], [])
             out = CollectResult(spec_hashes={s.name: s.content_hash for s in specs},
                                 unknown_targets=sorted(set(unknown)), warnings=warned,
                                 automata=tuple(n.path for n in automata.nodes) if automata is not None else ())
-            for result in execute_each(session, StoreSink(store), plan_name, dict(args or {}),
+            dt = session.world.dt
+            sink = StoreSink(store, tick=dt, rates=effective_rates([*specs, *trace_specs], dt))
+            for result in execute_each(session, sink, plan_name, dict(args or {}),
                                        [seed + i for i in range(runs)], listeners=listeners, automata=automata,
                                        specs=[*spec_rows(specs), *trace_rows], on_run=on_run, on_start=on_start,
                                        command=command, recorders=recorders):
@@ -444,24 +446,27 @@ def run(plan_file: str | Path, store_url: str, *, plan_name: str | None = None, 
         learned = learned_functions_for(store, learned_specs, plan_file)
         session = open_session(plan_file, world_file=world_file, gui=gui, learned=learned)
         try:
-            recorders, specs = _path_trace(session) if trace else ([], [])
+            recorders, specs, trace_specs = _path_trace(session) if trace else ([], [], [])
             if record_all:
                 from roll_cli.stages import record_all as ra
 
                 recorders.append(ra.RecordAllListener())
                 specs.append(ra.SPEC_ROW)
-            return execute(session, StoreSink(store), plan_name, dict(args or {}), [seed], listeners=listeners,
+            dt = session.world.dt
+            sink = StoreSink(store, tick=dt, rates=effective_rates(trace_specs, dt))  # record-all samples every tick
+            return execute(session, sink, plan_name, dict(args or {}), [seed], listeners=listeners,
                            specs=specs, recorders=recorders, command="run")[0]
         finally:
             session.close()
 
 
-def _path_trace(session: Session) -> tuple[list[Recorder], list[SpecRow]]:
+def _path_trace(session: Session) -> tuple[list[Recorder], list[SpecRow], list[ExperienceSpec]]:
     """The recorder of the built-in ``robot-path`` automaton (the driven path, for ``roll
-    world show --run``) and its spec row, for :func:`execute`."""
+    world show --run``), its spec row and its loaded spec, for :func:`execute`."""
     if "robot" not in session.world.fluent_names():  # a world without a robot pose has no path to draw
-        return [], []
+        return [], [], []
     from roll_cli.automata import AutomataListener
 
     path_spec = load_specs([BUILTIN / "robot_path.yaml"], session)
-    return [AutomataListener(path_spec, functions=session.functions, fluents=session.world)], spec_rows(path_spec)
+    return ([AutomataListener(path_spec, functions=session.functions, fluents=session.world)], spec_rows(path_spec),
+            path_spec)

@@ -225,10 +225,18 @@ class StoreSink:
 
     Args:
         store: The open store; the caller closes it.
+        tick: The world's seconds per control tick, stored with each run's row
+            (``runs.tick``); ``None``: not stored.
+        rates: The effective interval rates of the runs' automata, by
+            ``SPEC/AUTOMATON`` (:func:`roll_cli.stages.run.effective_rates`), stored with
+            each run's row (``runs.sample_rates``).
     """
 
-    def __init__(self, store: ExperienceStore) -> None:
+    def __init__(self, store: ExperienceStore, *, tick: float | None = None,
+                 rates: Mapping[str, float] | None = None) -> None:
         self.store = store
+        self.tick = tick
+        self.rates = dict(rates) if rates is not None else None
 
     def register_specs(self, specs: Sequence[SpecRow]) -> dict[str, int]:
         """Register the specs behind the runs' recorders; content hash -> spec id."""
@@ -236,8 +244,10 @@ class StoreSink:
         return {h: register(kind, name, h, text) for kind, name, h, text in specs}
 
     def begin(self, info: RunInfo, started: datetime) -> int:
-        """Commit the run's RUNNING row; its id."""
-        return self.store.begin_run(info, started)
+        """Commit the run's RUNNING row (with the tick and the rates); its id."""
+        if self.tick is None and self.rates is None:
+            return self.store.begin_run(info, started)
+        return self.store.begin_run(info, started, tick=self.tick, sample_rates=self.rates)
 
     def finish(self, run_id: int, summary: RunSummary, experiences: Sequence[Experience],
                spec_ids: Mapping[str, int], ended: datetime) -> None:

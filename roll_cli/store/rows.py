@@ -42,6 +42,13 @@ class RunRow:
     #: When ``roll store prune --drop-task-trees`` removed the run's task rows (its
     #: experiences stay); ``None`` while it has them.
     tasks_dropped: datetime | None = None
+    #: The world's seconds per control tick; ``None`` for runs stored before revision
+    #: 0006 and runs of commands that do not record it.
+    tick: float | None = None
+    #: The interval rate (Hz) each automaton with interval data was sampled at in the
+    #: run, by ``SPEC/AUTOMATON``: what its spec asked for, at most one sample per tick.
+    #: ``None`` when not recorded (before revision 0006).
+    sample_rates: dict[str, float] | None = None
 
     @property
     def complete(self) -> bool:
@@ -66,6 +73,7 @@ class RunRow:
             "listener_errors": list(self.listener_errors), "host": self.host,
             "n_experiences": self.n_experiences, "command": self.command,
             "tasks_dropped": self.tasks_dropped.isoformat() if self.tasks_dropped else None,
+            "tick": self.tick, "sample_rates": self.sample_rates,
         }
 
 

@@ -26,17 +26,27 @@ _NUM = ValueKind.NUM.value
 class RunsPart(StoreBase):
     """Runs, task trees and specs (part of ``ExperienceStore``)."""
 
-    def begin_run(self, info: RunInfo, wall_start: datetime | None = None) -> int:
+    def begin_run(self, info: RunInfo, wall_start: datetime | None = None, *, tick: float | None = None,
+                  sample_rates: Mapping[str, float] | None = None) -> int:
         """Record that a run begins; the RUNNING row is committed at once.
+
+        Args:
+            info: The run's metadata.
+            wall_start: Wall time it began (default: now).
+            tick: The world's seconds per control tick.
+            sample_rates: The interval rate (Hz) each automaton is sampled at in the run,
+                by ``SPEC/AUTOMATON`` (:func:`roll_cli.stages.run.effective_rates`).
 
         Returns:
             The run id.
         """
+        rates = None if sample_rates is None else {str(k): float(v) for k, v in sample_rates.items()}
         with self._write() as conn:
             res = conn.execute(runs.insert().values(
                 plan=info.plan, plan_file=info.plan_file, world=info.world, seed=int(info.seed),
                 args=dict(info.args), roll_version=roll_cli.__version__, wall_start=wall_start or now(),
                 status=RunStatus.RUNNING.value, host=self._host, command=info.command,
+                tick=None if tick is None else float(tick), sample_rates=rates,
             ))
             return int(res.inserted_primary_key[0])
 
@@ -322,4 +332,4 @@ def _run_row(r: sa.Row[Any], n: int) -> RunRow:
                   sim_time=r.sim_time, ticks=r.ticks, status=RunStatus(r.status), failure_class=r.failure_class,
                   failure_message=r.failure_message, result=r.result,
                   listener_errors=tuple(r.listener_errors or ()), host=r.host, n_experiences=n,
-                  command=r.command, tasks_dropped=r.tasks_dropped)
+                  command=r.command, tasks_dropped=r.tasks_dropped, tick=r.tick, sample_rates=r.sample_rates)

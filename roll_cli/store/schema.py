@@ -36,6 +36,8 @@ runs = sa.Table(
     sa.Column("host", sa.String),  # 0002
     sa.Column("command", sa.String(32)),  # 0004: run, collect, evaluate, experiment
     sa.Column("tasks_dropped", UTCDateTime),  # 0005: when prune --drop-task-trees removed its tasks
+    sa.Column("tick", sa.Float),  # 0006: the world's seconds per control tick
+    sa.Column("sample_rates", JSONText),  # 0006: effective interval Hz by SPEC/AUTOMATON
     sqlite_autoincrement=True,
 )
 

@@ -94,17 +94,6 @@ def test_position_counts_per_plan_call_and_repeats_count(setup) -> None:  # type
     assert exps[0].t_begin > 0
 
 
-def _schema_takes_plan_positions() -> bool:
-    try:
-        load_experience_text(one("plan-execution: hop[1]"))
-    except SpecError as exc:
-        assert "schema violation" in exc.message  # refused statically either way
-        return False
-    return True
-
-
-@pytest.mark.skipif(not _schema_takes_plan_positions(),
-                    reason="experience.schema.json's plan-execution pattern takes no [n] yet")
 def test_plan_execution_position_checks_locals(setup) -> None:  # type: ignore[no-untyped-def]
     summary, exps, _ = collect(setup, one("plan-execution: hop[1]", 'begin: {to: local("target")}'))
     assert goals(summary, exps) == ["counter", "door"]  # the first hop of tour and of visit
@@ -183,10 +172,9 @@ def test_static_warnings_against_the_plans(setup) -> None:  # type: ignore[no-un
     assert warns("task-path: /tour/visit/hop[9]") == []  # the loop repeats it: any position can occur
     [msg] = warns("task-path: /tour/navigate")
     assert "matches no task of the plans of tour.yaml" in msg
-    if _schema_takes_plan_positions():
-        [msg] = warns("plan-execution: visit[2]")
-        assert "no plan call" in msg
-        assert warns("plan-execution: hop[2]") == []
+    [msg] = warns("plan-execution: visit[2]")
+    assert "no plan call" in msg
+    assert warns("plan-execution: hop[2]") == []
 
 
 def test_shipped_library_sites_have_no_construct_segments() -> None:

@@ -75,7 +75,7 @@ CHOICES = [
     (("spec", "show", "specs/place.yaml"), "--format", ("tree", "mermaid")),
     (("store", "export", "-a", "place"), "--format", ("csv", "jsonl", "parquet")),
     (("model", "simulate", "m.json"), "--sampler", ("empirical", "fitted")),
-    (("model", "simulate", "m.json"), "--chain", ("markov", "sequences")),
+    (("model", "simulate", "m.json"), "--chain", ("auto", "markov", "sequences")),
     (("agenda",), "--correction", ("bh", "holm")),
 ]
 

@@ -148,3 +148,18 @@ def test_pipeline_params_construct_only_estimators_and_trusted_kernels(tmp_path:
         deep = {"class": "sklearn.gaussian_process.kernels.Exponentiation", "params": {"kernel": deep, "exponent": 2}}
     with pytest.raises(SpecError, match="deeper"):
         make_learner("sklearn.gaussian_process.GaussianProcessRegressor", {"kernel": deep})
+
+
+@pytest.mark.parametrize("obj", ["{class: os.system}", "{class: sklearn.utils.Bunch}",
+                                 "{class: sklearn.svm.SVR, params: {nope: 1}}"])
+def test_bad_objects_in_params_are_refused_before_any_store(tmp_path: Path, obj: str) -> None:
+    """``roll spec validate`` and ``roll learn`` refuse them with the params' line, exit 2,
+    and ``roll learn`` creates no store."""
+    write_yaml(tmp_path / "abstract" / "nav.yaml", NAV_ABSTRACTION)
+    lp = _spec(tmp_path, "bad", "{class: sklearn.pipeline.Pipeline, params: {steps: [[x, %s]]}}" % obj, False)
+    res = runner.invoke(app, ["spec", "validate", str(lp)])
+    assert res.exit_code == 2 and f"{lp}:" in res.output, res.output
+    db = tmp_path / "new.db"
+    res = runner.invoke(app, ["learn", "--spec", str(lp), "--store", str(db)])
+    assert res.exit_code == 2 and "Traceback" not in res.output, res.output
+    assert not db.exists()

@@ -115,4 +115,55 @@ def test_a_run_in_another_world_reports_its_whole_command(tmp_path: Path, monkey
         runs = s.runs()
     assert {r.world for r in runs} == {"kitchen-small"}
     assert {r.command for r in runs} == {"experiment"}
-    assert len(runs) == 2 * 3  # natural, artificial and evaluation run per iteration
+    # natural, artificial and evaluation run per iteration, and at iteration 2 (the first
+    # after the switch) the second reading's evaluation run, before the natural one
+    assert len(runs) == 2 * 3 + 1
+    evals = [r for r in runs if r.seed == 10_000 + 2000 + 2]
+    assert len(evals) == 2 and {r.plan for r in evals} == {"cook-pasta"}
+    second = (out / "second-reading.csv").read_text().splitlines()
+    assert second[0] == "seed,iteration,plan,predictor,n_train,mae_s" and len(second) == 1 + 3
+    assert all(line.startswith("1,2,cook-pasta,") for line in second[1:])
+    assert "## Claim 3, second reading (not the protocol's figure)" in report
+    assert "the same run as the protocol's evaluation run" in report  # the replay was exact
+
+
+def _robust_result(tmp_path: Path) -> Figure7Result:
+    from roll_cli.evaluation.figure7 import ARTIFICIAL, NATURAL, PROGRAMMED, Row, check_claims, second_reading
+    from roll_cli.evaluation.robustness import robustness
+
+    rows, second = [], []
+    for seed, art in ((1, 1.1), (2, 2.0), (3, 1.6)):
+        nat = [3.0] * 10 + [1.0] * 5 + [0.5] + [2.0] * 9 + [0.8] * 5
+        for i in range(1, 31):
+            plan = "set-the-table" if i <= 15 else "cook-pasta"
+            rows += [Row(seed, i, plan, PROGRAMMED, 0, 1.0), Row(seed, i, plan, NATURAL, 7 * i, nat[i - 1]),
+                     Row(seed, i, plan, ARTIFICIAL, 30 * i, art)]
+        second += [Row(seed, 16, "cook-pasta", NATURAL, 105, 2.5 * seed)]
+    return Figure7Result(rows=rows, claims=check_claims(rows), out=tmp_path, wall_s=1.0, seeds=[1, 2, 3],
+                         command="roll experiment", second_rows=second, second=second_reading(rows, second),
+                         robustness=robustness(rows, second))
+
+
+def test_several_seeds_print_the_robustness_table_in_80_columns(tmp_path: Path,
+                                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(experiment, "figure7", lambda seeds, **kw: _robust_result(tmp_path))
+    r = runner.invoke(app, ["experiment", "figure7", "--seeds", "1-3", "--out", str(tmp_path)],
+                      env={"COLUMNS": "80"})
+    assert r.exit_code == 0, r.output
+    assert "robustness over 3 seeds" in r.output and "3b" in r.output
+    assert "2 of 3" in r.output  # claim 2 fails on seed 1 (ratio 1.1)
+    assert max(len(line) for line in r.output.splitlines()) <= 80
+
+
+def test_json_carries_robustness_and_the_second_reading(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import json
+
+    monkeypatch.setattr(experiment, "figure7", lambda seeds, **kw: _robust_result(tmp_path))
+    r = runner.invoke(app, ["experiment", "figure7", "--seeds", "1-3", "--out", str(tmp_path), "--json"])
+    assert r.exit_code == 0, r.output
+    data = json.loads(r.stdout)
+    c2 = next(c for c in data["robustness"] if c["claim"] == "2")
+    assert (c2["holds"], c2["seeds"], c2["failed_seeds"]) == (2, 3, [1]) and c2["confidence"] == 0.9
+    assert c2["ci"][0] <= c2["pooled_ratio"] <= c2["ci"][1]
+    assert data["second_reading"]["claim"] == "3b" and data["second_reading"]["pass"] is True
+    assert [c["claim"] for c in data["robustness"]][-1] == "3b"

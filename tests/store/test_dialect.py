@@ -39,7 +39,7 @@ def test_repository_parts_stay_small_and_the_class_is_whole() -> None:
     for method in ("begin_run", "finish_run", "runs", "tasks", "register_spec", "experiences", "iter_flat",
                    "write_abstract_rows", "count_abstract_rows", "save_model", "latest_model_version",
                    "change_token", "model_versions", "prune", "prune_models", "drop_task_trees", "stats",
-                   "pose_track", "robot_path", "close", "revision"):
+                   "pose_track", "close", "revision"):
         assert callable(getattr(ExperienceStore, method)), method
     from roll_cli.store import repository
 

@@ -4,13 +4,18 @@ doc: >
   wrap the grip and release primitives).
 plans:
   go-to:
-    doc: Drive the base to a named place or a pose; retry once if the person blocked the way.
+    doc: >
+      Drive the base to a named place or a pose. A navigation that fails because the
+      person kept the way blocked (navigation-blocked) or because it ran out of time
+      (navigation-timeout: the person stood in the way for long, the robot crept past
+      them, or a wet floor slowed it) is driven again from where the robot stands, at
+      most twice; unreachable goals and other failures are not retried.
     params: [target]
     body:
       - let: {goal: "place_pose(target) if is_place(target) else pose(target)"}
       - with-retry:
-          times: 1
-          on: [navigation-blocked]
+          times: 2
+          on: [navigation-blocked, navigation-timeout]
           body:
             - navigate: {goal: goal}
               label: drive

@@ -1,7 +1,8 @@
 # The navigation time model of navigation_time.yaml learned by a support vector machine
-# (the paper's other learners: issue 17), on the same abstraction and features,
-# standardized first (an RBF kernel measures distances between feature vectors). C is of
-# the order of the target's spread (seconds); epsilon ignores errors below half a second.
+# (the paper's other learners: issue 17), on the same abstraction and features. The
+# features are standardized first (an RBF kernel measures distances between feature
+# vectors); the SVR itself keeps scikit-learn's defaults (C 1, epsilon 0.1, gamma
+# 'scale'): docs/learning.md compares it with C 100, epsilon 0.5.
 learning-problem:
   name: navigation_time_svr
   doc: Predicted seconds for a navigate task, from where it starts and where it goes (a support vector machine).
@@ -14,6 +15,6 @@ learning-problem:
     params:
       steps:
         - [scale, {class: sklearn.preprocessing.StandardScaler}]
-        - [svr, {class: sklearn.svm.SVR, params: {C: 100.0, epsilon: 0.5}}]
+        - [svr, {class: sklearn.svm.SVR}]
   fallback: programmed_navigation_time(start, goal)
   min-rows: 10
