@@ -54,7 +54,7 @@ def _mount_store() -> None:
 
 _mount_store()
 
-WorldOpt = Annotated[str | None, typer.Option("--world", help="A registered world by name (kitchen, the default; kitchen_small; toy; a plug-in's: see roll world list), or a path to a kitchen layout file.")]
+WorldOpt = Annotated[str | None, typer.Option("--world", help="A registered world by name (kitchen, the default; kitchen_l; kitchen_small; toy; a plug-in's: see roll world list), or a path to a kitchen layout file.")]
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the (first) run.")]
 PlanNameOpt = Annotated[str | None, typer.Option("--plan-name", help="Plan to run (default: the file's first plan).")]
 ArgsOpt = Annotated[str | None, typer.Option("--args", help="Plan arguments as a YAML mapping, e.g. '{n: 30}'.")]
@@ -108,10 +108,10 @@ def run(
 @app.command()
 @user_errors
 def collect(
-    spec: Annotated[list[Path], typer.Option("--spec", help="Experience spec file (repeatable).")],
-    plan: Annotated[Path, typer.Option("--plan", help="Plan file to run.")],
+    spec: Annotated[list[Path] | None, typer.Option("--spec", help="Experience spec file (repeatable; not with --resume).")] = None,
+    plan: Annotated[Path | None, typer.Option("--plan", help="Plan file to run (not with --resume).")] = None,
     plan_name: PlanNameOpt = None,
-    runs: Annotated[int, typer.Option("--runs", min=1, help="How many runs.")] = 1,
+    runs: Annotated[int, typer.Option("--runs", min=1, help="How many runs (a campaign; run i has seed SEED+i).")] = 1,
     seed: SeedOpt = 0,
     world: WorldOpt = None,
     args: ArgsOpt = None,
@@ -119,29 +119,20 @@ def collect(
     lock_wait: LockTimeoutOpt = None,
     learned: LearnedOpt = None,
     trace: Annotated[bool, typer.Option("--trace/--no-trace", help="Record each run's driven path (robot pose at 2 Hz) for 'roll world show --run'.")] = True,
+    jobs: Annotated[int, typer.Option("--jobs", min=1, help="Workers running the campaign's runs (1: in this process).")] = 1,
+    executor: Annotated[str, typer.Option("--executor", help="Where workers run: local (a process pool) or ray.")] = "local",
+    ray_address: Annotated[str | None, typer.Option("--ray-address", metavar="ADDR", help="Ray cluster to use (default: RAY_ADDRESS, else a local one).")] = None,
+    resume: Annotated[int | None, typer.Option("--resume", metavar="CAMPAIGN", min=1, help="Run only the missing or cut-off runs of this campaign.")] = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Run a plan N times with experience automata attached; store their experiences."""
-    from roll_cli.cli.render import collect_table, console, print_warnings, progress_bar
-    from roll_cli.stages import run as stage
+    from roll_cli.cli.campaign_cmd import run_collect
     from roll_cli.stages.session import parse_args_yaml
 
-    wait = lock_timeout(lock_wait)
-    plan_args = parse_args_yaml(args)
-    with progress_bar("collecting", runs, enabled=not json_out, unit="run") as advance:
-        result = stage.collect(spec, plan, store_url(store), plan_name=plan_name, runs=runs, seed=seed,
-                               world_file=world, args=plan_args, learned_specs=learned or (), trace=trace,
-                               on_run=lambda r: advance(1, str(r.summary.status)), lock_timeout=wait,
-                               on_start=lambda: advance(0))
-    if json_out:
-        print_warnings(result.warnings, limit=len(result.warnings))  # on stderr, with --json too
-        print_json(result.to_json())
-        return
-    console.print(collect_table(result.counts()))
-    print_warnings(result.warnings, limit=len(result.warnings))  # each with its file and line
-    print_warnings(result.listener_errors())
-    ok = result.succeeded
-    console.print(f"{len(result.runs)} run(s), {ok} succeeded; stored in {escape(store_url(store))}")
+    run_collect(spec=spec, plan=plan, plan_name=plan_name, runs=runs, seed=seed, world=world,
+                plan_args=parse_args_yaml(args), store=store_url(store), lock_wait=lock_timeout(lock_wait),
+                learned=learned, trace=trace, json_out=json_out, jobs=jobs, executor=executor,
+                ray_address=ray_address, resume=resume)
 
 
 @app.command()

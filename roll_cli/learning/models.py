@@ -2,8 +2,17 @@
 
 Loading refuses anything that is not a skops archive and any type outside an explicit
 trusted list: the expected estimator class, scikit-learn estimators it may contain (the
-trees of a forest), the support types in :data:`TRUSTED_SUPPORT_TYPES`, and plain
-builtins and numpy containers.
+trees of a forest, a pipeline's steps), the support types in
+:data:`TRUSTED_SUPPORT_TYPES` (exact names, each reviewed in docs/learning.md; they
+include the kernels of :data:`TRUSTED_KERNEL_TYPES`), and the plain builtins and numpy
+types of :data:`TRUSTED_PLAIN_TYPES`.
+
+A learner's params may construct objects, written like the learner (``{class: ...,
+params: ...}``): scikit-learn estimators (a ``Pipeline``'s steps) and trusted kernels
+only (:func:`make_learner`).
+
+The file is over 450 lines because the trust list, the archive checks and the loader
+belong together: a change to one is reviewed with the others.
 
 Before any of that, and before skops sees the bytes, the archive's size is checked from
 its zip central directory alone (:func:`check_archive`): the members' declared sizes

@@ -32,6 +32,7 @@ if TYPE_CHECKING:
     from roll_cli.core.recording import ExperienceSink, Recorder
     from roll_cli.expr.compiler import Function
     from roll_cli.plan import PlanLibrary
+    from roll_cli.store import ExperienceStore
     from roll_cli.world.base import World
 
 #: Experience specs shipped with the package (the robot's driven path).
@@ -170,6 +171,20 @@ class CollectResult:
             c["failures"] += 1 if e.outcome == TaskStatus.FAILED else 0
         self._errors.update(dict.fromkeys(result.automaton_errors))
         self.runs.append(RunLine.of(result))
+
+    def merge(self, other: CollectResult) -> None:
+        """Fold in another worker's result (a campaign's chunk): its runs, counts,
+        warnings and errors; runs stay in seed order."""
+        self.runs.extend(other.runs)
+        self.runs.sort(key=lambda r: r.info.seed)
+        for a, c in other._counts.items():
+            mine = self._counts.setdefault(a, _zero())
+            for k, v in c.items():
+                mine[k] += v
+        self._errors.update(other._errors)
+        self.spec_hashes.update(other.spec_hashes)
+        self.unknown_targets = sorted({*self.unknown_targets, *other.unknown_targets})
+        self.warnings.extend(w for w in other.warnings if w not in self.warnings)
 
     @property
     def succeeded(self) -> int:
@@ -387,7 +402,9 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
             listeners: Sequence[PlanListener] = (), on_run: Callable[[RunResult], None] | None = None,
             learned_specs: Sequence[str | Path] = (), lock_timeout: float | None = None,
             on_start: Callable[[], None] | None = None, command: str = "collect",
-            trace: bool = True) -> CollectResult:
+            trace: bool = True, seeds: Sequence[int] | None = None,
+            make_sink: Callable[[ExperienceStore, float, dict[str, float]], ExperienceSink] | None = None,
+            ) -> CollectResult:
     """``roll collect``: run a plan ``runs`` times with all automata of the specs attached.
 
     With ``trace`` the built-in ``robot-path`` automaton records each run's driven path
@@ -400,6 +417,10 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
 
     Everything that can be wrong with the input (specs, plan, world, store) is checked
     before the first run, so bad input never half-writes to the store.
+
+    ``seeds`` replaces ``seed + i for i in range(runs)`` (a campaign's chunk of runs;
+    ``[]`` checks everything and runs nothing); ``make_sink(store, tick, rates)``
+    replaces the :class:`StoreSink` (a campaign's, :mod:`roll_cli.stages.campaign`).
     """
     from roll_cli.automata import AutomataListener
     from roll_cli.stages.learn import learned_functions_for
@@ -419,9 +440,10 @@ def collect(spec_files: Sequence[str | Path], plan_file: str | Path, store_url: 
                                 unknown_targets=sorted(set(unknown)), warnings=warned,
                                 automata=tuple(n.path for n in automata.nodes) if automata is not None else ())
             dt = session.world.dt
-            sink = StoreSink(store, tick=dt, rates=effective_rates([*specs, *trace_specs], dt))
-            for result in execute_each(session, sink, plan_name, dict(args or {}),
-                                       [seed + i for i in range(runs)], listeners=listeners, automata=automata,
+            rates = effective_rates([*specs, *trace_specs], dt)
+            sink = StoreSink(store, tick=dt, rates=rates) if make_sink is None else make_sink(store, dt, rates)
+            todo = [seed + i for i in range(runs)] if seeds is None else list(seeds)
+            for result in execute_each(session, sink, plan_name, dict(args or {}), todo, listeners=listeners, automata=automata,
                                        specs=[*spec_rows(specs), *trace_rows], on_run=on_run, on_start=on_start,
                                        command=command, recorders=recorders):
                 out.add(result)

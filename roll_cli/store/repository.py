@@ -9,6 +9,7 @@ engine, the dialect, the transactions):
 - :mod:`~roll_cli.store.abstract`: abstract rows and watermarks;
 - :mod:`~roll_cli.store.model_store`: models and evaluations;
 - :mod:`~roll_cli.store.admin`: retention and counts;
+- :mod:`~roll_cli.store.campaigns`: campaigns and their exactly-once runs;
 - :mod:`~roll_cli.store.opening`: :func:`open_store`.
 
 What differs between SQLite and PostgreSQL is in :mod:`~roll_cli.store.dialect`.
@@ -24,6 +25,7 @@ from __future__ import annotations
 from roll_cli.store.abstract import AbstractPart
 from roll_cli.store.admin import AdminPart
 from roll_cli.store.base import CHUNK
+from roll_cli.store.campaigns import CampaignPart
 from roll_cli.store.model_store import ModelPart
 from roll_cli.store.reads import FLAT_BATCH, FLAT_META, ExperienceReads
 from roll_cli.store.runs import RunsPart
@@ -31,7 +33,7 @@ from roll_cli.store.runs import RunsPart
 __all__ = ["CHUNK", "FLAT_BATCH", "FLAT_META", "ExperienceStore"]
 
 
-class ExperienceStore(RunsPart, ExperienceReads, AbstractPart, ModelPart, AdminPart):
+class ExperienceStore(RunsPart, ExperienceReads, AbstractPart, ModelPart, AdminPart, CampaignPart):
     """Runs, task trees, experiences, abstract rows, models and evaluations in SQL.
 
     Create it with :func:`~roll_cli.store.opening.open_store`. It holds a SQLAlchemy

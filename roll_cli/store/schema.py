@@ -14,6 +14,17 @@ from roll_cli.store.types import Id, JSONText, UTCDateTime
 
 metadata = sa.MetaData()
 
+campaigns = sa.Table(  # 0007: a collect of --runs N with its parameters
+    "campaigns",
+    metadata,
+    sa.Column("id", Id, primary_key=True),
+    sa.Column("seed", sa.BigInteger, nullable=False),
+    sa.Column("runs", sa.BigInteger, nullable=False),
+    sa.Column("parameters", JSONText, nullable=False),  # plan, plan_file, specs, world, args
+    sa.Column("created_at", UTCDateTime, nullable=False),
+    sqlite_autoincrement=True,
+)
+
 runs = sa.Table(
     "runs",
     metadata,
@@ -38,6 +49,9 @@ runs = sa.Table(
     sa.Column("tasks_dropped", UTCDateTime),  # 0005: when prune --drop-task-trees removed its tasks
     sa.Column("tick", sa.Float),  # 0006: the world's seconds per control tick
     sa.Column("sample_rates", JSONText),  # 0006: effective interval Hz by SPEC/AUTOMATON
+    sa.Column("campaign_id", Id),  # 0007: campaigns.id (no FK: SQLite adds it only by a table copy)
+    sa.Column("campaign_index", sa.BigInteger),  # 0007: run i of the campaign (seed = campaign seed + i)
+    sa.Index("uq_runs_campaign_index", "campaign_id", "campaign_index", unique=True),  # exactly once
     sqlite_autoincrement=True,
 )
 

@@ -156,7 +156,7 @@ def test_bad_objects_in_params_are_refused_before_any_store(tmp_path: Path, obj:
     """``roll spec validate`` and ``roll learn`` refuse them with the params' line, exit 2,
     and ``roll learn`` creates no store."""
     write_yaml(tmp_path / "abstract" / "nav.yaml", NAV_ABSTRACTION)
-    lp = _spec(tmp_path, "bad", "{class: sklearn.pipeline.Pipeline, params: {steps: [[x, %s]]}}" % obj, False)
+    lp = _spec(tmp_path, "bad", "{class: sklearn.pipeline.Pipeline, params: {steps: [[x, " + obj + "]]}}", False)
     res = runner.invoke(app, ["spec", "validate", str(lp)])
     assert res.exit_code == 2 and f"{lp}:" in res.output, res.output
     db = tmp_path / "new.db"

@@ -43,7 +43,7 @@ def test_the_shipped_files_are_package_data_under_roll_cli_data() -> None:
     from roll_cli.data import names, shipped_root
 
     assert shipped_root() == (PACKAGE / "data").resolve()
-    assert names("worlds") == ["kitchen", "kitchen_small"]
+    assert names("worlds") == ["kitchen", "kitchen_l", "kitchen_small"]
     assert names("robots") == ["b21"]
     assert set(names("plans")) == {"library", "set_table", "cook_pasta", "random_navigation", "clean_floor",
                                    "timed_tour"}
@@ -73,7 +73,7 @@ def test_a_world_name_is_the_shipped_world_and_the_default_is_the_shipped_kitche
 def test_an_unknown_world_name_is_one_error_listing_the_shipped_ones() -> None:
     res = runner.invoke(app, ["world", "show", "--world", "kichen", "--out", "map.png"])
     assert res.exit_code == 2
-    assert "no world of that name ships with roll (shipped: kitchen, kitchen_small" in res.output
+    assert "no world of that name ships with roll (shipped: kitchen, kitchen_l, kitchen_small" in res.output
     assert "./kichen.yaml" in res.output
     assert not Path("map.png").exists()
 

@@ -316,10 +316,10 @@ def test_cli_learn_estimator_error_exits_2(tmp_path: Path, specs: Path) -> None:
     assert _model_count(str(db)) == 0
 
 
-@pytest.mark.parametrize("learner", ["sklearn.ensemble.HistGradientBoostingRegressor",
-                                     "sklearn.neural_network.MLPRegressor"])
+@pytest.mark.parametrize("learner", ["sklearn.ensemble.HistGradientBoostingRegressor"])
 def test_models_that_would_be_refused_are_never_stored(store_url: str, specs: Path, learner: str) -> None:
-    params = "{max_iter: 20, random_state: 0}"
+    # categorical features make its model hold a functools.partial, outside the trust list
+    params = "{max_iter: 20, random_state: 0, categorical_features: [2]}"
     lp = write_yaml(specs / "learn" / "nav_time.yaml", NAV_LEARNING.replace(
         "{class: sklearn.tree.DecisionTreeRegressor, params: {random_state: 0, min_samples_leaf: 2}}",
         f"{{class: {learner}, params: {params}}}"))

@@ -1,0 +1,100 @@
+"""``roll collect`` as a campaign: options checked, the campaign run by
+:mod:`roll_cli.stages.campaign`, one progress bar over all workers (done, failed,
+running, ETA, read from the store), and on Ctrl-C the ``--resume`` command."""
+
+from __future__ import annotations
+
+import shlex
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.markup import escape
+
+from roll_cli.cli.common import print_json
+from roll_cli.core.errors import RollError
+
+
+def run_collect(*, spec: list[Path] | None, plan: Path | None, plan_name: str | None, runs: int, seed: int,
+                world: str | None, plan_args: dict[str, Any], store: str, lock_wait: float | None,
+                learned: list[Path] | None, trace: bool, json_out: bool, jobs: int, executor: str,
+                ray_address: str | None, resume: int | None) -> None:
+    """The body of ``roll collect`` (see :func:`roll_cli.cli.app.collect`)."""
+    from roll_cli.cli.render import collect_table, console, err_console, print_warnings
+    from roll_cli.stages import campaign as stage
+
+    if resume is not None:
+        if spec or plan is not None:
+            raise RollError("--resume takes the campaign's own specs and plan: give no --spec or --plan")
+        params = stage.campaign_params(store, resume, lock_wait)
+    else:
+        if not spec or plan is None:
+            raise RollError("collect needs --spec and --plan (or --resume CAMPAIGN)")
+        params = stage.CampaignParams(
+            specs=tuple(stage.absolute(s) for s in spec), plan_file=stage.absolute(plan), plan_name=plan_name,
+            world=None if world is None else stage.absolute(world), args=plan_args, seed=seed, runs=runs,
+            learned=tuple(stage.absolute(s) for s in learned or ()), trace=trace, lock_timeout=lock_wait)
+    bar = _Bar(enabled=not json_out)
+    try:
+        with bar:
+            out = stage.run_campaign(params, store, jobs=jobs, executor=executor, ray_address=ray_address,
+                                     resume=resume, on_progress=bar.update, on_start=bar.start)
+    except stage.Interrupted as exc:
+        cmd = f"roll collect --resume {exc.campaign_id} --store {shlex.quote(store)}"
+        err_console.print(f"interrupted: pending runs cancelled; resume with\n  {escape(cmd)}", soft_wrap=True)
+        raise typer.Exit(130) from None
+    result = out.result
+    if json_out:
+        if result is not None:
+            print_warnings(result.warnings, limit=len(result.warnings))
+        print_json(out.to_json())
+        return
+    c = out.campaign
+    if result is not None:
+        console.print(collect_table(result.counts()))
+        print_warnings(result.warnings, limit=len(result.warnings))
+        print_warnings(result.listener_errors())
+        console.print(f"{len(result.runs)} run(s), {result.succeeded} succeeded; stored in {escape(store)}")
+    console.print(f"campaign {c.id}: {c.done} of {c.runs} done, {c.failed} failed, {c.missing} missing")
+
+
+class _Bar:
+    """One rich progress bar on stderr over every worker's runs (from the store)."""
+
+    def __init__(self, *, enabled: bool) -> None:
+        self.enabled = enabled
+        self._prog: Any = None
+        self._task: Any = None
+        self._base = 0
+
+    def __enter__(self) -> _Bar:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._prog is not None:
+            self._prog.stop()
+
+    def start(self, campaign_id: int, n: int) -> None:
+        """Draw the bar once everything is checked: ``n`` runs to do."""
+        if not self.enabled:
+            return
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        from roll_cli.cli.render import err_console
+
+        self._prog = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                              TextColumn("{task.fields[note]}"), TextColumn("ETA"), TimeRemainingColumn(),
+                              console=err_console, transient=False)
+        self._task = self._prog.add_task(f"campaign {campaign_id}", total=n, note="")
+        self._n = n
+        self._base = -1
+        self._prog.start()
+
+    def update(self, row: Any) -> None:
+        """The campaign's counts now (a :class:`~roll_cli.store.campaigns.CampaignRow`)."""
+        if self._prog is None:
+            return
+        if self._base < 0:  # runs complete before this execution (a resume) are not counted
+            self._base = row.runs - self._n
+        self._prog.update(self._task, completed=max(0, row.done - self._base),
+                          note=f"{row.failed} failed, {row.running} running")
