@@ -39,6 +39,7 @@ def main() -> None:
     export_bench.main()
     print("\n## Scaling (1x, 3x, 9x a store)", flush=True)
     scaling_bench.main(["--quick"] if quick else [])
+    __import__("benchmarks.campaign_bench").campaign_bench.main(["--quick"] if quick else [])  # docs/scale.md
     print(flush=True)
     pipeline_bench.main(figure7=not quick)
 

@@ -28,8 +28,10 @@ def run_collect(*, spec: list[Path] | None, plan: Path | None, plan_name: str | 
             raise RollError("--resume takes the campaign's own specs and plan: give no --spec or --plan")
         params = stage.campaign_params(store, resume, lock_wait)
     else:
-        if not spec or plan is None:
-            raise RollError("collect needs --spec and --plan (or --resume CAMPAIGN)")
+        if not spec or plan is None:  # click's usage error: both are required without --resume
+            from roll_cli.cli.common import _click
+
+            raise _click().exceptions.UsageError(f"Missing option '{'--spec' if not spec else '--plan'}'.")
         params = stage.CampaignParams(
             specs=tuple(stage.absolute(s) for s in spec), plan_file=stage.absolute(plan), plan_name=plan_name,
             world=None if world is None else stage.absolute(world), args=plan_args, seed=seed, runs=runs,

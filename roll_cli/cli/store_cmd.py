@@ -105,6 +105,31 @@ def runs_cmd(store: StoreOpt = None, lock_wait: LockTimeoutOpt = None,
         con.print(f"[dim]… {total - len(rows)} older runs (--limit N, --all)[/]")
 
 
+@store_app.command("campaigns")
+@user_errors
+def campaigns_cmd(store: StoreOpt = None, lock_wait: LockTimeoutOpt = None, json_out: JsonOpt = False) -> None:
+    """List collection campaigns, newest first, with their done, failed, running and
+    missing runs (missing: never run or cut off; 'roll collect --resume ID' runs them)."""
+    from rich import box
+    from rich.table import Table
+
+    from roll_cli.stages import store_admin
+
+    rows = store_admin.list_campaigns(store_url(store), lock_timeout=lock_timeout(lock_wait))
+    if json_out:
+        print_json([r.to_json() for r in rows])
+        return
+    t = Table(title=f"campaigns ({len(rows)})", box=box.SIMPLE_HEAD, padding=(0, 1), collapse_padding=True,
+              pad_edge=False)
+    for c in ("id", "plan", "seed", "runs", "done", "failed", "running", "missing", "created (UTC)"):
+        t.add_column(c, justify="left" if c in ("plan", "created (UTC)") else "right", overflow="fold")
+    for r in rows:
+        plan = r.parameters.get("plan") or r.parameters.get("plan_file", "")
+        t.add_row(str(r.id), escape(str(plan).rsplit("/", 1)[-1]), str(r.seed), str(r.runs), str(r.done),
+                  str(r.failed), str(r.running), str(r.missing), _ts(r.created_at))
+    _console().print(t)
+
+
 def runs_table(rows: Any, total: int | None = None) -> Any:
     """``roll store runs`` as a table that wraps, never cuts, at 80 columns: the start
     time wraps after its date, long plan names fold (``roll store show`` has the end

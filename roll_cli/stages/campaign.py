@@ -93,14 +93,14 @@ class CampaignParams:
 def absolute(path: str | Path) -> str:
     """A user's path as an absolute string (names of shipped files stay names)."""
     p = Path(path)
-    return str(p.resolve()) if p.exists() else str(path)
+    return os.path.abspath(p) if p.exists() else str(path)
 
 
 def worker_url(store_url: str) -> str:
     """The store URL as a worker elsewhere in the file system sees it."""
     if "://" in store_url or store_url == ":memory:":
         return store_url
-    return str(Path(store_url).resolve())
+    return os.path.abspath(store_url)
 
 
 class CampaignSink:
@@ -190,12 +190,19 @@ def run_chunk(params: CampaignParams, store_url: str, campaign_id: int, indices:
                        skipped=tuple(sorted({*skipped, *(set(indices) - set(todo))})), result=res)
 
 
+#: The fewest runs a chunk holds (unless a worker's share is smaller): a chunk's
+#: start-up (process, imports, world) costs several runs.
+MIN_CHUNK = 10
+
+
 def chunks_of(indices: Sequence[int], jobs: int) -> list[list[int]]:
-    """Indices in chunks for ``jobs`` workers: about two chunks per worker (for balance),
-    each a worker's long-lived task (its first run pays the start-up)."""
+    """Indices in chunks for ``jobs`` workers: about two chunks per worker (for balance)
+    but at least :data:`MIN_CHUNK` runs each (or one chunk per worker), each a worker's
+    long-lived task (its first run pays the start-up)."""
     if not indices:
         return []
-    size = max(1, -(-len(indices) // (2 * jobs)))
+    n = len(indices)
+    size = max(1, -(-n // (2 * jobs)), min(-(-n // jobs), MIN_CHUNK))
     return [list(indices[k:k + size]) for k in range(0, len(indices), size)]
 
 
@@ -350,14 +357,29 @@ def _run_pool(params: CampaignParams, url: str, cid: int, todo: list[int], jobs:
 def _run_ray(ray: Any, params: CampaignParams, url: str, cid: int, todo: list[int], jobs: int,
              address: str | None, out: CampaignOutcome, store: ExperienceStore,
              on_progress: Callable[[CampaignRow], None] | None) -> None:
-    """The Ray executor: one task per chunk (retried by Ray if its worker dies)."""
+    """The Ray executor: one task per chunk (retried by Ray if its worker dies).
+
+    Ray prints its notices (a worker died, ...) on the driver's stdout, from its own
+    threads: stdout is stderr meanwhile, so ``--json`` output stays JSON."""
+    import contextlib
+    import sys
+
+    with contextlib.redirect_stdout(sys.stderr):
+        _run_ray_tasks(ray, params, url, cid, todo, jobs, address, out, store, on_progress)
+
+
+def _run_ray_tasks(ray: Any, params: CampaignParams, url: str, cid: int, todo: list[int], jobs: int,
+                   address: str | None, out: CampaignOutcome, store: ExperienceStore,
+                   on_progress: Callable[[CampaignRow], None] | None) -> None:
     started = connect_ray(ray, address, jobs, store.backend)
     try:
         task = ray.remote(max_retries=3, num_cpus=1)(run_chunk)
-        refs = [task.remote(params, url, cid, c) for c in chunks_of(todo, jobs)]
-        pending = list(refs)
+        queue = chunks_of(todo, jobs)
+        pending: list[Any] = []
         try:
-            while pending:
+            while queue or pending:
+                while queue and len(pending) < jobs:  # at most `jobs` chunks in flight
+                    pending.append(task.remote(params, url, cid, queue.pop(0)))
                 done, pending = ray.wait(pending, num_returns=1, timeout=POLL)
                 for ref in done:
                     out.add(ray.get(ref))

@@ -106,6 +106,13 @@ def list_runs_counted(url: str, limit: int | None = RUNS_LIMIT, *,
         return rows, (len(rows) if limit is None else s.run_count())
 
 
+def list_campaigns(url: str, *, lock_timeout: float | None = None) -> list[Any]:
+    """Campaigns, newest first, with done, failed, running and missing counts
+    (:class:`roll_cli.store.campaigns.CampaignRow`)."""
+    with _opened(url, lock_timeout=lock_timeout) as s:
+        return s.campaigns()
+
+
 #: Default bound of ``roll store show``: data values and children per activation, tasks per run.
 SHOW_LIMIT = 100
 

@@ -342,7 +342,7 @@ PATH_PARAMS: dict[str, str] = {
     "model simulate file": "in", "model simulate compare": "in", "model simulate world": "in",
     "model simulate spec": "in", "model simulate store": "store", "spec validate plan": "in", "spec validate world": "in",
     "experiment figure7 world": "in",
-    "init directory": "outdir",
+    "init directory": "outdir", "store campaigns store": "store",
 }
 #: Parameters that take no path (names of plans and automata, numbers, flags, text).
 NOT_PATHS = {"plan_name", "args", "seed", "gui", "record_all", "trace", "json_out", "runs", "lock_wait",
@@ -350,7 +350,7 @@ NOT_PATHS = {"plan_name", "args", "seed", "gui", "record_all", "trace", "json_ou
              "iterations", "switch_at", "jobs", "artificial", "limit", "ref", "show_all", "automaton",
              "spec_hash", "older_than", "keep_last", "models_keep", "model_name", "drop_task_trees",
              "sampler", "chain", "sim_runs", "allow_training_runs",
-             "strict", "abstraction", "version"}
+             "strict", "abstraction", "version", "executor", "ray_address", "resume"}
 NAME_NOT_PATH = {"agenda plan", "model plan"}  # a plan's name (model: name or file, matched, never read)
 
 
@@ -461,7 +461,7 @@ def _base_args(command: str, f: dict[str, Path]) -> dict[str, list[str]]:
         "store init": {"--store": [db]}, "store upgrade": {"--store": [db]}, "store runs": {"--store": [db]},
         "store show": {"": ["1"], "--store": [db]}, "store stats": {"--store": [db]},
         "store export": {"-a": ["navigation"], "--store": [db], "--out": [str(f["root"] / "out.csv")]},
-        "store prune": {"--keep-last": ["1000"], "--store": [db]},
+        "store prune": {"--keep-last": ["1000"], "--store": [db]}, "store campaigns": {"--store": [db]},
         "model": {"--automaton": ["navigation"], "--store": [db], "--out": [str(f["root"] / "m2.json")]},
         "model simulate": {"": [str(f["model"])], "--runs": ["10"]},
         "init": {"": [str(f["root"] / "proj")]},

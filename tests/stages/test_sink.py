@@ -70,13 +70,13 @@ def test_the_stage_recorders_and_sinks_conform() -> None:
 
 
 def test_the_robot_path_recorder_conforms(session: Session) -> None:
-    (recorder,), _rows = _path_trace(session)
+    (recorder,), _rows, _specs = _path_trace(session)
     assert isinstance(recorder, Recorder)
     assert recorder.error_lines() == ()
 
 
 def test_execute_registers_the_specs_once_then_begins_and_finishes_each_run(session: Session) -> None:
-    recorders, rows = _path_trace(session)
+    recorders, rows, _specs = _path_trace(session)
     sink = ListSink()
     results = execute(session, sink, "tour", {"n": 1}, [4, 5], recorders=recorders, specs=rows, command="collect")
     (h,) = [r[2] for r in rows]

@@ -77,7 +77,7 @@ def test_an_unknown_name_is_one_error_listing_the_registered_worlds(plugin: type
         WorldRegistry().make("kichen")
     msg = str(exc.value)
     assert "\n" not in msg
-    assert "no world of that name ships with roll (shipped: kitchen, kitchen_small, toy)" in msg
+    assert "no world of that name ships with roll (shipped: kitchen, kitchen_l, kitchen_small, toy)" in msg
     assert "./kichen.yaml" in msg
     with pytest.raises(SpecError, match=r"or is registered by another package \(good\)"):
         _registry(good="h1_fake_worlds:good").make("kichen")

@@ -1,0 +1,76 @@
+"""Helpers of the campaign tests: ``roll`` in-process and as a subprocess, and the
+stored experiences of a store as plain values (no ids, no wall times) to compare."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import sqlalchemy as sa
+from typer.testing import CliRunner
+
+from roll_cli.cli.app import app
+
+ROOT = Path(__file__).resolve().parents[2]
+SPEC = str(ROOT / "specs" / "navigation_time.yaml")
+PLAN = str(ROOT / "plans" / "random_navigation.yaml")
+#: A short campaign run: 2 navigations per run.
+BASE = ["collect", "--spec", SPEC, "--plan", PLAN, "--args", "{n: 2}", "--no-trace"]
+
+
+def roll(*args: str) -> tuple[int, str, str]:
+    """``roll ARGS`` in this process: (exit code, stdout, stderr)."""
+    r = CliRunner().invoke(app, list(args), env={"COLUMNS": "200"})
+    assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
+    return r.exit_code, r.stdout, r.stderr
+
+
+def roll_json(*args: str) -> Any:
+    """``roll ARGS --json``'s output; the command must succeed."""
+    code, out, err = roll(*args, "--json")
+    assert code == 0, (out, err)
+    try:
+        return json.loads(out)
+    except ValueError:
+        raise AssertionError(f"not JSON: {out!r} {err!r}") from None
+
+
+def roll_process(*args: str, **kw: Any) -> subprocess.Popen[str]:
+    """``roll ARGS`` as a subprocess in its own session (kill it with its group)."""
+    return subprocess.Popen([sys.executable, "-m", "roll_cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            env={**os.environ, "COLUMNS": "200"}, **kw)
+
+
+def engine(url: str) -> sa.Engine:
+    """A plain engine on a store (sqlite path or URL)."""
+    return sa.create_engine(url if "://" in url else f"sqlite:///{url}")
+
+
+def stored_values(url: str) -> list[tuple[Any, ...]]:
+    """Every stored experience value by (seed, automaton, occurrence, datum), sorted."""
+    eng = engine(url)
+    try:
+        with eng.connect() as c:
+            rows = c.execute(sa.text(
+                "SELECT r.seed, e.automaton, e.occurrence, e.t_begin, e.t_end, e.outcome, d.name, d.event, d.seq, "
+                "d.t, d.kind, d.num, d.text FROM runs r JOIN experiences e ON e.run_id = r.id "
+                "JOIN data_values d ON d.experience_id = e.id")).all()
+    finally:
+        eng.dispose()
+    return sorted(tuple(r) for r in rows)
+
+
+def run_rows(url: str) -> list[tuple[Any, ...]]:
+    """(campaign id, index, seed, status) of every run row, sorted."""
+    eng = engine(url)
+    try:
+        with eng.connect() as c:
+            rows = c.execute(sa.text("SELECT campaign_id, campaign_index, seed, status FROM runs")).all()
+    finally:
+        eng.dispose()
+    return sorted(tuple(r) for r in rows)
