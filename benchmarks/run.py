@@ -16,6 +16,7 @@ import sys
 def main() -> None:
     """Run every benchmark in turn."""
     from benchmarks import (
+        campaign_bench,
         dispatch_bench,
         export_bench,
         interpreter_bench,
@@ -39,7 +40,8 @@ def main() -> None:
     export_bench.main()
     print("\n## Scaling (1x, 3x, 9x a store)", flush=True)
     scaling_bench.main(["--quick"] if quick else [])
-    __import__("benchmarks.campaign_bench").campaign_bench.main(["--quick"] if quick else [])  # docs/scale.md
+    print("\n## Campaigns (executors, PostgreSQL ingest; docs/scale.md)", flush=True)
+    campaign_bench.main(["--quick"] if quick else [])
     print(flush=True)
     pipeline_bench.main(figure7=not quick)
 

@@ -43,8 +43,9 @@ def run_collect(*, spec: list[Path] | None, plan: Path | None, plan_name: str | 
                                      resume=resume, on_progress=bar.update, on_start=bar.start)
     except stage.Interrupted as exc:
         cmd = f"roll collect --resume {exc.campaign_id} --store {shlex.quote(store)}"
-        err_console.print(f"interrupted: pending runs cancelled; resume with\n  {escape(cmd)}", soft_wrap=True)
-        raise typer.Exit(130) from None
+        why = "interrupted" if exc.reason is None else exc.reason
+        err_console.print(f"{why}: pending runs cancelled; resume with\n  {escape(cmd)}", soft_wrap=True)
+        raise typer.Exit(130 if exc.reason is None else 1) from None
     result = out.result
     if json_out:
         if result is not None:

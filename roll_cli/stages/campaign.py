@@ -16,7 +16,7 @@ Executors:
 
 - ``local`` with ``jobs == 1``: in this process, exactly the path of ``roll collect``
   (:func:`roll_cli.stages.run.collect`), one run after the other.
-- ``local`` with ``jobs > 1``: a process pool (``spawn``) on this machine; each task is a
+- ``local`` with ``jobs > 1``: a process pool (``forkserver``, roll preloaded) here; each task is a
   chunk of indices, so a worker's start-up (world load, imports) is paid per chunk.
 - ``ray``: the same chunks as Ray tasks, on the cluster at ``--ray-address`` /
   ``RAY_ADDRESS``, or on a local cluster started here with its folders under
@@ -97,10 +97,14 @@ def absolute(path: str | Path) -> str:
 
 
 def worker_url(store_url: str) -> str:
-    """The store URL as a worker elsewhere in the file system sees it."""
-    if "://" in store_url or store_url == ":memory:":
-        return store_url
-    return os.path.abspath(store_url)
+    """The store URL as a worker elsewhere in the file system sees it: a SQLite file by
+    its absolute path (``sqlite:///relative.db`` too), anything else as given."""
+    from roll_cli.store.engine import parse_target
+
+    path = parse_target(store_url).path
+    if path is not None:
+        return str(path)
+    return store_url
 
 
 class CampaignSink:
@@ -253,11 +257,14 @@ class CampaignOutcome:
 
 
 class Interrupted(Exception):  # noqa: N818 (a state, not an error)
-    """Ctrl-C during a campaign: pending tasks were cancelled; resume with the id."""
+    """Ctrl-C during a campaign, or a local worker process died (``reason``): pending
+    tasks were cancelled; resume with the id."""
 
-    def __init__(self, campaign_id: int) -> None:
+    def __init__(self, campaign_id: int, reason: str | None = None) -> None:
         super().__init__(f"campaign {campaign_id} interrupted")
         self.campaign_id = campaign_id
+        #: ``None``: Ctrl-C; else what stopped it.
+        self.reason = reason
 
 
 def prepare(params: CampaignParams, store_url: str, resume: int | None) -> tuple[int, list[int]]:
@@ -299,16 +306,22 @@ def run_campaign(params: CampaignParams, store_url: str, *, jobs: int = 1, execu
     Raises:
         Interrupted: on Ctrl-C, once pending work is cancelled.
     """
+    from concurrent.futures.process import BrokenProcessPool
+
     from roll_cli.store import open_store
 
     if executor not in EXECUTORS:
         raise RollError(f"--executor must be one of {', '.join(EXECUTORS)}, not {executor!r}")
     if jobs < 1:
         raise RollError("--jobs must be at least 1")
+    from roll_cli.store.engine import parse_target
+
     url = worker_url(store_url)
     parallel = executor == "ray" or jobs > 1
-    if parallel and url == ":memory:":
-        raise RollError("an in-memory store cannot be shared with workers: use a file or PostgreSQL store")
+    target = parse_target(url)
+    if target.backend == "sqlite" and target.path is None:
+        raise RollError("an in-memory store cannot hold a campaign (each open is a new database): "
+                        "use a file or PostgreSQL store")
     ray = import_ray() if executor == "ray" else None
     cid, todo = prepare(params, url, resume)
     if on_start is not None:
@@ -327,17 +340,22 @@ def run_campaign(params: CampaignParams, store_url: str, *, jobs: int = 1, execu
                 _run_ray(ray, params, url, cid, todo, jobs, ray_address, out, store, on_progress)
         except KeyboardInterrupt:
             raise Interrupted(cid) from None
+        except BrokenProcessPool:
+            raise Interrupted(cid, "a worker process died") from None
         out.campaign = store.campaign(cid)
     return out
 
 
 def _run_pool(params: CampaignParams, url: str, cid: int, todo: list[int], jobs: int, out: CampaignOutcome,
               store: ExperienceStore, on_progress: Callable[[CampaignRow], None] | None) -> None:
-    """The local executor: a ``spawn`` process pool, one task per chunk."""
+    """The local executor: a ``forkserver`` process pool, one task per chunk."""
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+    ctx = multiprocessing.get_context("forkserver")  # workers fork from a server that imported roll once
+    ctx.set_forkserver_preload(["roll_cli.stages.campaign", "roll_cli.stages.run", "roll_cli.automata",
+                                "roll_cli.plan", "roll_cli.store"])
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
     try:
         pending = {pool.submit(run_chunk, params, url, cid, c) for c in chunks_of(todo, jobs)}
         while pending:

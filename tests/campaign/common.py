@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -39,11 +40,11 @@ def roll_json(*args: str) -> Any:
         raise AssertionError(f"not JSON: {out!r} {err!r}") from None
 
 
-def roll_process(*args: str, **kw: Any) -> subprocess.Popen[str]:
+def roll_process(*args: str, env: dict[str, str] | None = None) -> subprocess.Popen[str]:
     """``roll ARGS`` as a subprocess in its own session (kill it with its group)."""
     return subprocess.Popen([sys.executable, "-m", "roll_cli", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True,
-                            env={**os.environ, "COLUMNS": "200"}, **kw)
+                            env={**(os.environ if env is None else env), "COLUMNS": "200"})
 
 
 def engine(url: str) -> sa.Engine:
@@ -74,3 +75,33 @@ def run_rows(url: str) -> list[tuple[Any, ...]]:
     finally:
         eng.dispose()
     return sorted(tuple(r) for r in rows)
+
+
+def _session(sid: int) -> list[int]:
+    """Pids of the processes of session ``sid``: the driver started with
+    ``start_new_session`` and everything it started (Ray's workers have process groups of
+    their own, but stay in its session)."""
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                stat = Path(f"/proc/{d}/stat").read_text()
+            except OSError:
+                continue
+            fields = stat.rsplit(")", 1)[-1].split()
+            if len(fields) > 3 and int(fields[3]) == sid:
+                out.append(int(d))
+    return out
+
+
+def kill_session(p: subprocess.Popen[str]) -> None:
+    """SIGKILL a :func:`roll_process` and every process of its session; wait until they are gone."""
+    from roll_cli.stages.campaign import wait_until
+
+    for pid in [p.pid, *_session(p.pid)]:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    p.communicate(timeout=60)
+    assert wait_until(lambda: not _session(p.pid), 60), _session(p.pid)

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from roll_cli.stages.campaign import wait_until
-from tests.campaign.common import BASE, roll, roll_json, roll_process, run_rows, stored_values
+from tests.campaign.common import BASE, kill_session, roll, roll_json, roll_process, run_rows, stored_values
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -60,11 +60,7 @@ def test_resume_runs_only_missing_and_cut_off_indices(tmp_path: Path) -> None:
 
         assert wait_until(some_done, 200), p.stderr.read() if p.poll() is not None else "no run done"
     finally:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)  # the driver and its workers, mid-campaign
-        p.wait(30)
-        p.stdout.close()  # type: ignore[union-attr]
-        p.stderr.close()  # type: ignore[union-attr]
+        kill_session(p)  # the driver and its workers, mid-campaign
     before = roll_json("store", "campaigns", "--store", db)[0]
     assert before["done"] < 6 or pytest.skip("the campaign finished before the kill")
     out = roll_json("collect", "--resume", "1", "--store", db)
@@ -90,8 +86,8 @@ def test_bad_campaign_options_are_exit_2(tmp_path: Path) -> None:
     assert code == 2 and "Missing option '--spec'" in err
     code, _, err = roll(*BASE, "--executor", "spark", "--store", str(db))
     assert code == 2 and "--executor" in err
-    code, _, err = roll(*BASE, "--jobs", "2", "--store", ":memory:")
-    assert code == 2 and "in-memory" in err
+    code, _, err = roll(*BASE, "--jobs", "2", "--store", "sqlite://")
+    assert code == 2 and "in-memory store cannot hold a campaign" in err
     assert not db.exists()
 
 
@@ -130,8 +126,7 @@ def test_ctrl_c_cancels_and_prints_the_resume_command(tmp_path: Path) -> None:
         _, err = p.communicate(timeout=120)
     finally:
         if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.communicate(timeout=30)
+            kill_session(p)
     if p.returncode == 0:
         pytest.skip("the campaign finished before the interrupt")
     assert p.returncode == 130, err
@@ -139,3 +134,34 @@ def test_ctrl_c_cancels_and_prints_the_resume_command(tmp_path: Path) -> None:
     out = roll_json("collect", "--resume", "1", "--store", db)
     assert out["campaign"]["done"] == 8
     assert run_rows(db) == [(1, i, i, "succeeded") for i in range(8)]
+
+
+def test_resume_takes_no_spec_or_plan(tmp_path: Path) -> None:
+    db = str(tmp_path / "s.db")
+    roll_json(*BASE, "--runs", "1", "--store", db)
+    code, _, err = roll("collect", "--resume", "1", "--spec", BASE[2], "--store", db)
+    assert code == 2 and "--resume takes the campaign's own specs and plan" in err
+    assert run_rows(db) == [(1, 0, 0, "succeeded")]
+
+
+class _FakeRay:
+    """Just enough of ``ray`` for :func:`connect_ray`: a running cluster of ``n`` nodes."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+
+    def is_initialized(self) -> bool:
+        return True
+
+    def nodes(self) -> list[dict[str, object]]:
+        return [{"Alive": True}] * self.n + [{"Alive": False}]
+
+
+def test_a_sqlite_store_refuses_a_cluster_of_several_nodes() -> None:
+    from roll_cli.core.errors import RollError
+    from roll_cli.stages.campaign import connect_ray
+
+    assert connect_ray(_FakeRay(1), None, 2, "sqlite") is False  # this machine only: workers write the file
+    assert connect_ray(_FakeRay(3), None, 2, "postgresql") is False
+    with pytest.raises(RollError, match="SQLite store cannot be written by a Ray cluster of 3 nodes"):
+        connect_ray(_FakeRay(3), None, 2, "sqlite")

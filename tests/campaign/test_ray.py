@@ -19,7 +19,7 @@ from typing import Any
 import pytest
 
 from roll_cli.stages.campaign import wait_until
-from tests.campaign.common import BASE, roll_json, run_rows, stored_values
+from tests.campaign.common import BASE, kill_session, roll_json, run_rows, stored_values
 
 pytestmark = pytest.mark.timeout(400)
 
@@ -115,3 +115,37 @@ def _has_store(url: str) -> bool:
 
 def _nothing() -> Any:
     pytest.fail("the campaign never started")
+
+
+def test_a_killed_ray_driver_is_resumed_with_exact_counts(pg_url: str) -> None:
+    """The driver (and the local cluster it started) killed mid-campaign: --resume runs
+    the rest, and every index is stored exactly once."""
+    _ray()
+    from tests.campaign.common import roll_process
+
+    tmp = tempfile.mkdtemp(prefix="rk", dir="/tmp")
+    env = {**os.environ, "ROLL_RAY_TMPDIR": tmp}
+    env.pop("RAY_ADDRESS", None)
+    p = roll_process(*BASE, "--runs", "8", "--executor", "ray", "--jobs", "2", "--store", pg_url, env=env)
+    try:
+        from roll_cli.store import open_store
+
+        def some_done() -> bool:
+            try:
+                with open_store(pg_url, readonly=True) as s:
+                    cs = s.campaigns()
+                    return bool(cs) and cs[0].done >= 1
+            except Exception:
+                return False
+
+        assert wait_until(some_done, 250), "no run done"
+    finally:
+        kill_session(p)  # the driver, its cluster and its workers
+        shutil.rmtree(tmp, ignore_errors=True)
+    before = roll_json("store", "campaigns", "--store", pg_url)[0]
+    if before["done"] == 8:
+        pytest.skip("the campaign finished before the kill")
+    out = roll_json("collect", "--resume", "1", "--store", pg_url)
+    assert len(out["runs"]) == 8 - before["done"]
+    assert out["campaign"]["done"] == 8 and out["campaign"]["missing"] == 0
+    assert run_rows(pg_url) == [(1, i, i, "succeeded") for i in range(8)]

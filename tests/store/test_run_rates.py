@@ -25,7 +25,7 @@ def test_upgrade_from_0005_keeps_runs_without_rates(store_url: str) -> None:
     migrate.upgrade(eng, "0005")
     eng.dispose()
     with open_store(store_url, upgrade=True) as s:
-        assert s.revision() == migrate.head_revision() == "0006"
+        assert s.revision() == migrate.head_revision() and s.revision() >= "0006"
         r1 = s.run(1)
         assert (r1.plan, r1.seed, r1.args, r1.sim_time, r1.tick, r1.sample_rates) == ("p", 3, {"k": 1}, 9.5, None,
                                                                                       None)
