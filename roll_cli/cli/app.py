@@ -258,7 +258,8 @@ def figure7(
         print_json(result.to_json())
     else:
         console.print(result.table())
-        console.print(f"wrote {escape(str(out))}/figure7.csv, figure7.png, report.md")
+        second = ", second-reading.csv" if result.second_rows else ""
+        console.print(f"wrote {escape(str(out))}/figure7.csv{second}, figure7.png, report.md")
     if strict and not result.passed:
         raise typer.Exit(1)
 
