@@ -64,8 +64,8 @@ def test_claim_1_natural_about_programmed(result: Figure7Result) -> None:
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "does not emerge for seed 1: W(11,15) artificial 2.000 s vs programmed 1.856 s, ratio 1.08 < 1.3 "
-    "(seeds 2 and 3: 1.36 and 2.80; pooled over 1-3: 1.70). Random goals cover the same kitchen, "
+    "does not emerge for seed 1: W(11,15) artificial 1.835 s vs programmed 1.856 s, ratio 0.99 < 1.3 "
+    "(seeds 1-10: holds on 2 of 10, pooled 1.21). Random goals cover the same kitchen, "
     "so the artificial tree also learns the detours around the table; see docs/figure7.md"))
 def test_claim_2_artificial_clearly_worse(result: Figure7Result) -> None:
     c = claim(result, 2)
@@ -74,7 +74,7 @@ def test_claim_2_artificial_clearly_worse(result: Figure7Result) -> None:
 
 @pytest.mark.xfail(strict=True, reason=(
     "does not emerge for seed 1: iteration 16 natural 0.199 s vs W(11,15) 0.873 s, ratio 0.23 < 2 "
-    "(seed 2: 4.47, seed 3: 0.42). At iteration 16 the natural tree has already learned the first "
+    "(seeds 1-10: holds on 1 of 10, pooled 0.59). At iteration 16 the natural tree has already learned the first "
     "cook-pasta run's 10 navigations (step 1 precedes step 4), and those short moves between fixed "
     "places repeat with little variation; see docs/figure7.md"))
 def test_claim_3_natural_jumps_at_the_switch(result: Figure7Result) -> None:
