@@ -328,22 +328,48 @@ def run_campaign(params: CampaignParams, store_url: str, *, jobs: int = 1, execu
         on_start(cid, len(todo))
     with open_store(url, readonly=True, lock_timeout=params.lock_timeout) as store:
         out = CampaignOutcome(campaign=store.campaign(cid))
-        if not todo:
-            return out
-        try:
-            if not parallel:
-                out.add(run_chunk(params, url, cid, todo,
-                                  on_run=None if on_progress is None else lambda _r: on_progress(store.campaign(cid))))
-            elif ray is None:
-                _run_pool(params, url, cid, todo, jobs, out, store, on_progress)
-            else:
-                _run_ray(ray, params, url, cid, todo, jobs, ray_address, out, store, on_progress)
-        except KeyboardInterrupt:
-            raise Interrupted(cid) from None
-        except BrokenProcessPool:
-            raise Interrupted(cid, "a worker process died") from None
+    if not todo:
+        return out
+    try:
+        if not parallel:
+            # In this process, no other handle on the store stays open while its runs are
+            # written: opening a SQLite store reads the file's header through a descriptor of
+            # its own, and closing any descriptor of a file drops all of this process's
+            # POSIX locks on it, SQLite's included (another process could then checkpoint
+            # under our feet: "database disk image is malformed", found by the
+            # four-collector test). Progress is counted from the runs themselves.
+            out.add(run_chunk(params, url, cid, todo, on_run=_counting(out.campaign, on_progress)))
+        else:
+            with open_store(url, readonly=True, lock_timeout=params.lock_timeout) as store:
+                if ray is None:
+                    _run_pool(params, url, cid, todo, jobs, out, store, on_progress)
+                else:
+                    _run_ray(ray, params, url, cid, todo, jobs, ray_address, out, store, on_progress)
+    except KeyboardInterrupt:
+        raise Interrupted(cid) from None
+    except BrokenProcessPool:
+        raise Interrupted(cid, "a worker process died") from None
+    with open_store(url, readonly=True, lock_timeout=params.lock_timeout) as store:
         out.campaign = store.campaign(cid)
     return out
+
+
+def _counting(first: CampaignRow, on_progress: Callable[[CampaignRow], None] | None) -> Callable[[Any], None] | None:
+    """An ``on_run`` callback for runs made in this process: the campaign's counts,
+    advanced by each run as it is stored (no store is opened for them)."""
+    if on_progress is None:
+        return None
+    from roll_cli.core.enums import RunStatus
+
+    state = {"done": first.done, "failed": first.failed}
+
+    def on_run(result: Any) -> None:
+        state["done"] += 1
+        if result.summary.status in (RunStatus.FAILED, RunStatus.ERROR):
+            state["failed"] += 1
+        on_progress(replace(first, done=state["done"], failed=state["failed"], running=0))
+
+    return on_run
 
 
 def _run_pool(params: CampaignParams, url: str, cid: int, todo: list[int], jobs: int, out: CampaignOutcome,
