@@ -159,16 +159,20 @@ class PostgresDialect(StoreDialect):
 
     def change_probe(self, engine: sa.Engine) -> ModelProbe | None:
         """A :class:`ModelProbe` on one autocommit connection of the store's own, whose
-        token is the models table's id sequence: a model save takes the next id before it
-        commits (a sequence is never rolled back), so a committed save always moves it.
-        Only model saves change it. One round trip (no table, no transaction)."""
+        token is the newest *committed* model row's id (``max(id)``, one probe of the
+        primary key's index): a save that commits always raises it, and prune never removes
+        a model's newest version. Only model saves change it. One round trip.
+
+        Not the id sequence: a save takes its id at the INSERT, before it commits, so a
+        token read in between would move while the version lookup still saw the old
+        model, and after the commit the token would not move again (the new model missed
+        until the next save)."""
         raw = engine.raw_connection()
         driver: Any = raw.driver_connection
         raw.detach()
         assert driver is not None
         driver.autocommit = True
-        seq = driver.execute("SELECT pg_get_serial_sequence('models', 'id')").fetchone()[0]
-        return ModelProbe(driver, "SELECT pg_sequence_last_value(%s::regclass)", (seq,),
+        return ModelProbe(driver, "SELECT max(id) FROM models", (),
                           "SELECT max(version) FROM models WHERE name = %s AND code_hash = %s", prepare=True)
 
 
