@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import random
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from roll_cli.core.errors import EvaluationError
 from roll_cli.expr.compiler import Function
+
+if TYPE_CHECKING:
+    from roll_cli.world.base import World
 
 
 class RunContext:
@@ -28,7 +31,7 @@ class RunContext:
 
     __slots__ = ("fns", "rng", "world")
 
-    def __init__(self, world: Any, rng: random.Random, fns: dict[str, Function]) -> None:
+    def __init__(self, world: World, rng: random.Random, fns: dict[str, Function]) -> None:
         self.world = world
         self.rng = rng
         self.fns = fns

@@ -31,7 +31,8 @@ from roll_cli.stages.store_parquet import (
 from roll_cli.stages.store_parquet import PARQUET_GROUP as PARQUET_GROUP  # re-exported: it was defined here
 
 if TYPE_CHECKING:
-    from roll_cli.store import ExperienceStore
+    from roll_cli.store import ExperienceStore, RunRow
+    from roll_cli.store.campaigns import CampaignRow
 
 
 class ExportFormat(StrEnum):
@@ -57,7 +58,7 @@ def parse_duration(text: str) -> timedelta:
 
 @contextmanager
 def _opened(url: str, *, create: bool = False, upgrade: bool = False, verify: bool = False, write: bool = False,
-            lock_timeout: float | None = None) -> Iterator[Any]:
+            lock_timeout: float | None = None) -> Iterator[ExperienceStore]:
     """The store, opened for reading only unless ``create``, ``upgrade`` or ``write``
     (:func:`roll_cli.store.open_store`: a read open never writes, works on read-only
     media and leaves no side file)."""
@@ -91,14 +92,8 @@ def upgrade_store(url: str, *, lock_timeout: float | None = None) -> dict[str, A
 RUNS_LIMIT = 50
 
 
-def list_runs(url: str, limit: int | None = None, *, lock_timeout: float | None = None) -> list[Any]:
-    """Runs, newest first (:class:`roll_cli.store.RunRow`); all of them without ``limit``."""
-    with _opened(url, lock_timeout=lock_timeout) as s:
-        return s.runs(limit=limit)
-
-
 def list_runs_counted(url: str, limit: int | None = RUNS_LIMIT, *,
-                      lock_timeout: float | None = None) -> tuple[list[Any], int]:
+                      lock_timeout: float | None = None) -> tuple[list[RunRow], int]:
     """The newest ``limit`` runs (all for ``None``) and the number of runs in the store
     (``COUNT(*)``)."""
     with _opened(url, lock_timeout=lock_timeout) as s:
@@ -106,7 +101,7 @@ def list_runs_counted(url: str, limit: int | None = RUNS_LIMIT, *,
         return rows, (len(rows) if limit is None else s.run_count())
 
 
-def list_campaigns(url: str, *, lock_timeout: float | None = None) -> list[Any]:
+def list_campaigns(url: str, *, lock_timeout: float | None = None) -> list[CampaignRow]:
     """Campaigns, newest first, with done, failed, running and missing counts
     (:class:`roll_cli.store.campaigns.CampaignRow`)."""
     with _opened(url, lock_timeout=lock_timeout) as s:
