@@ -8,9 +8,10 @@ import re
 import sqlite3
 import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from typer.testing import CliRunner
 
@@ -165,3 +166,23 @@ def assert_clean_proc(res: subprocess.CompletedProcess[str]) -> None:
     """A process ended with exit 0/1/2 and no traceback."""
     assert "Traceback" not in res.stderr + res.stdout, res.stderr
     assert res.returncode in (0, 1, 2), (res.returncode, res.stderr)
+
+
+def rewrite_schema(blob: bytes, change: Callable[[dict[str, Any]], None]) -> bytes:
+    """A skops archive with its ``schema.json`` changed in place by ``change`` (the other
+    members copied as they are): how the model-blob tests forge a dump."""
+    import io
+    import json
+    import zipfile
+
+    zin = zipfile.ZipFile(io.BytesIO(blob))
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w") as zout:
+        for name in zin.namelist():
+            data = zin.read(name)
+            if name == "schema.json":
+                schema = json.loads(data)
+                change(schema)
+                data = json.dumps(schema).encode()
+            zout.writestr(name, data)
+    return out.getvalue()

@@ -25,7 +25,7 @@ from sklearn.tree import DecisionTreeRegressor
 from roll_cli.learning import load_model
 from roll_cli.learning.models import ModelRefused
 from roll_cli.store import open_store
-from tests.hardening.helpers import PY, ROOT, Project, counts, invoke, make_project
+from tests.hardening.helpers import PY, ROOT, Project, counts, invoke, make_project, rewrite_schema
 
 GIB = 2**30
 MIB = 2**20
@@ -371,22 +371,11 @@ def test_paper_learners_load_with_the_trusted_loader(kind: str, paper_blobs: dic
 def test_every_listed_type_is_in_some_model(paper_blobs: dict[str, tuple[bytes, type]]) -> None:
     """The list is reviewed, not grown by guessing: every type it names (but the old
     ones) is in the dump of one of the learners above."""
-    import json as _json
-
-    from roll_cli.learning.models import TRUSTED_PLAIN_TYPES, TRUSTED_SUPPORT_TYPES
+    from roll_cli.learning.models import TRUSTED_PLAIN_TYPES, TRUSTED_SUPPORT_TYPES, _types_in
 
     seen: set[str] = set()
     for blob, _ in paper_blobs.values():
-        text = zipfile.ZipFile(io.BytesIO(blob)).read("schema.json").decode()
-        stack = [_json.loads(text)]
-        while stack:
-            o = stack.pop()
-            if isinstance(o, dict):
-                if "__module__" in o and "__class__" in o:
-                    seen.add(f"{o['__module__']}.{o['__class__']}")
-                stack.extend(o.values())
-            elif isinstance(o, list):
-                stack.extend(o)
+        seen |= _types_in(zipfile.ZipFile(io.BytesIO(blob)))
     added = {t for t in TRUSTED_SUPPORT_TYPES | TRUSTED_PLAIN_TYPES
              if t.startswith(("sklearn.neural_network.", "sklearn.ensemble._hist", "sklearn.gaussian_process.",
                               "numpy.uint64", "numpy.random._generator.", "sklearn._loss.loss.AbsoluteError",
@@ -395,23 +384,6 @@ def test_every_listed_type_is_in_some_model(paper_blobs: dict[str, tuple[bytes, 
              or t.endswith(("ManhattanDistance64", "MinkowskiDistance64", "ChebyshevDistance64"))}
     assert len(added) >= 20
     assert added - seen == set()
-
-
-def _schema_edit(blob: bytes, change) -> bytes:  # noqa: ANN001
-    """The archive with its schema.json changed by ``change`` (members stored as is)."""
-    import json as _json
-
-    zin = zipfile.ZipFile(io.BytesIO(blob))
-    out = io.BytesIO()
-    with zipfile.ZipFile(out, "w") as zout:
-        for name in zin.namelist():
-            data = zin.read(name)
-            if name == "schema.json":
-                schema = _json.loads(data)
-                change(schema)
-                data = _json.dumps(schema).encode()
-            zout.writestr(name, data)
-    return out.getvalue()
 
 
 def _nodes(schema: object):  # noqa: ANN202 - the schema's object nodes
@@ -518,29 +490,29 @@ def test_types_outside_the_list_and_reduce_tricks_are_refused(paper_blobs: dict[
     cases: dict[str, tuple[bytes, type, str]] = {
         # a sibling of a listed type in the same module: the list is by exact name
         "optimizer renamed to its base class": (
-            _schema_edit(mlp, _rename(opt, "AdamOptimizer", opt, "BaseOptimizer")), mlp_cls, "BaseOptimizer"),
+            rewrite_schema(mlp, _rename(opt, "AdamOptimizer", opt, "BaseOptimizer")), mlp_cls, "BaseOptimizer"),
         "tree predictor renamed to a grower": (
-            _schema_edit(hgb, _rename("sklearn.ensemble._hist_gradient_boosting.predictor", "TreePredictor",
+            rewrite_schema(hgb, _rename("sklearn.ensemble._hist_gradient_boosting.predictor", "TreePredictor",
                                       "sklearn.ensemble._hist_gradient_boosting.grower", "TreeGrower")),
             hgb_cls, "TreeGrower"),
         "kernel renamed to CompoundKernel": (
-            _schema_edit(gpr, _rename("sklearn.gaussian_process.kernels", "RBF", "sklearn.gaussian_process.kernels",
+            rewrite_schema(gpr, _rename("sklearn.gaussian_process.kernels", "RBF", "sklearn.gaussian_process.kernels",
                                       "CompoundKernel")), gpr_cls, "CompoundKernel"),
         "distance metric renamed to Haversine": (
-            _schema_edit(knn, _rename("sklearn.metrics._dist_metrics", "EuclideanDistance64",
+            rewrite_schema(knn, _rename("sklearn.metrics._dist_metrics", "EuclideanDistance64",
                                       "sklearn.metrics._dist_metrics", "HaversineDistance64")),
             knn_cls, "HaversineDistance64"),
         "uint64 renamed to numpy.memmap": (
-            _schema_edit(hgb, _rename("numpy", "uint64", "numpy", "memmap")), hgb_cls, "numpy.memmap"),
+            rewrite_schema(hgb, _rename("numpy", "uint64", "numpy", "memmap")), hgb_cls, "numpy.memmap"),
         # the generator's bit generator is a name numpy looks up and calls
-        "bit generator named numpy.random.seed": (_schema_edit(hgb, _bit_generator("seed")), hgb_cls,
+        "bit generator named numpy.random.seed": (rewrite_schema(hgb, _bit_generator("seed")), hgb_cls,
                                                   "numpy.random.seed"),
         # __reduce__ tricks: what pickle would call, through skops' reduce node
-        "reduce node calling os.system": (_schema_edit(mlp, _reduce_trick("os", "system")), mlp_cls, "os.system"),
-        "reduce node calling builtins.exec": (_schema_edit(mlp, _reduce_trick("builtins", "exec")), mlp_cls,
+        "reduce node calling os.system": (rewrite_schema(mlp, _reduce_trick("os", "system")), mlp_cls, "os.system"),
+        "reduce node calling builtins.exec": (rewrite_schema(mlp, _reduce_trick("builtins", "exec")), mlp_cls,
                                               "builtins.exec"),
         "reduce node calling a listed name's module": (
-            _schema_edit(mlp, _reduce_trick(opt, "np")), mlp_cls, f"{opt}.np"),
+            rewrite_schema(mlp, _reduce_trick(opt, "np")), mlp_cls, f"{opt}.np"),
         "attribute with a __reduce__ to os.system": (_with_evil_attribute(mlp), mlp_cls, "_Evil17"),
         "a pickle of the model": (pickle.dumps(_fit_paper("mlp")), mlp_cls, "not a skops archive"),
     }

@@ -22,7 +22,7 @@ from roll_cli.core.errors import RollError, StoreError
 from roll_cli.learning import load_model
 from roll_cli.learning.models import ModelRefused
 from roll_cli.store import open_store
-from tests.hardening.helpers import Project, assert_user_error, counts, invoke, make_project
+from tests.hardening.helpers import Project, assert_user_error, counts, invoke, make_project, rewrite_schema
 
 MARKER = Path("/tmp/roll-pwned")
 
@@ -43,20 +43,6 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> Project:
         out = invoke(args)
         assert out.exit_code == 0, out.output
     return p
-
-
-def _rewrite_schema(blob: bytes, change: Callable[[dict[str, Any]], None]) -> bytes:
-    zin = zipfile.ZipFile(io.BytesIO(blob))
-    out = io.BytesIO()
-    with zipfile.ZipFile(out, "w") as zout:
-        for name in zin.namelist():
-            data = zin.read(name)
-            if name == "schema.json":
-                schema = json.loads(data)
-                change(schema)
-                data = json.dumps(schema).encode()
-            zout.writestr(name, data)
-    return out.getvalue()
 
 
 def _method_node() -> dict[str, Any]:
@@ -103,9 +89,9 @@ def _untrusted_blobs(good: bytes) -> dict[str, bytes]:
         "skops of os.system": sio.dumps({"f": os.system}),
         "skops of subprocess.Popen": sio.dumps([subprocess.Popen]),
         "skops of eval": sio.dumps([eval]),
-        "model class swapped to Popen": _rewrite_schema(good, swap_class),
-        "model with a function node": _rewrite_schema(good, add_function),
-        "model with a method node": _rewrite_schema(good, add_method),
+        "model class swapped to Popen": rewrite_schema(good, swap_class),
+        "model with a function node": rewrite_schema(good, add_function),
+        "model with a method node": rewrite_schema(good, add_method),
         "a different estimator": sio.dumps(__import__("sklearn.linear_model").linear_model.LinearRegression()),
     }
 
