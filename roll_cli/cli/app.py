@@ -380,6 +380,20 @@ def _mount_behaviour() -> None:
 _mount_behaviour()
 
 
+def _mount_registry_and_report() -> None:
+    """``roll models`` (the model registry) and ``roll report``; their modules import the
+    stages, jinja2 and plotly only inside the commands."""
+    from roll_cli.cli import report_cmd
+    from roll_cli.cli.models_cmd import models_app
+
+    app.add_typer(models_app, name="models")
+    if hasattr(report_cmd, "report"):
+        app.command("report")(report_cmd.report)
+
+
+_mount_registry_and_report()
+
+
 def _print_version(value: bool) -> None:
     if value:
         from roll_cli import __version__

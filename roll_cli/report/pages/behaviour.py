@@ -1,0 +1,5 @@
+"""The report's behaviour page (stub: being written)."""
+
+from __future__ import annotations
+
+PAGE = None

@@ -1,0 +1,5 @@
+"""The report's models page (stub: being written)."""
+
+from __future__ import annotations
+
+PAGE = None

@@ -1,0 +1,5 @@
+"""The report's runs page (stub: being written)."""
+
+from __future__ import annotations
+
+PAGE = None
