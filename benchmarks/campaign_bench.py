@@ -15,6 +15,7 @@ import sys
 import tempfile
 import time
 import uuid
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -74,10 +75,22 @@ def ingest(base: str, writers: int, runs_each: int) -> tuple[float, float]:
         eng.dispose()
 
 
-def collect_rate(executor: str, jobs: int, runs: int, store: str) -> float:
-    """Runs/s of a ``random_navigation`` campaign (``n: 3``, no trace), from the first run
-    to the last commit (the driver's checks before the first run excluded)."""
+@dataclass(frozen=True)
+class Rate:
+    """Runs/s of one campaign: over the whole execution, and once every worker has made
+    its first run (a fresh worker's first run pays its imports and world load)."""
+
+    whole: float
+    warm: float
+
+
+def collect_rate(executor: str, jobs: int, runs: int, store: str) -> Rate:
+    """Runs/s of a ``random_navigation`` campaign (``n: 3``, no trace): from the first
+    run to the last commit (the driver's checks before the first run excluded; the
+    pool's start and each worker's first run included), and from the ``jobs``-th commit
+    to the last (``runs - jobs`` runs: each worker's first run excluded)."""
     from roll_cli.stages.campaign import CampaignParams, run_campaign
+    from roll_cli.store import open_store
 
     params = CampaignParams(specs=(str(ROOT / "specs" / "navigation_time.yaml"),),
                             plan_file=str(ROOT / "plans" / "random_navigation.yaml"), plan_name=None, world=None,
@@ -87,7 +100,10 @@ def collect_rate(executor: str, jobs: int, runs: int, store: str) -> float:
                        on_start=lambda _c, _n: t.setdefault("t0", time.perf_counter()))
     wall = time.perf_counter() - t["t0"]
     assert out.campaign.done == runs, out.campaign
-    return runs / wall
+    with open_store(store, readonly=True) as s:
+        ends = sorted(r.wall_end for r in s.runs() if r.wall_end is not None)
+    warm = (ends[-1] - ends[jobs - 1]).total_seconds()
+    return Rate(runs / wall, (runs - jobs) / warm if warm > 0 else float("nan"))
 
 
 def _noop(i: int) -> int:
@@ -147,22 +163,36 @@ def main(argv: list[str] | None = None) -> None:
         print(f"postgresql: skipped ({type(exc).__name__}: {str(exc).splitlines()[0][:120]})")
     if "--ingest-only" in args:
         return
-    runs = 6 if quick else 12
+    # Enough runs that a worker's start (the pool's forkserver, imports, world load: 1-2.5 s
+    # a worker) is a small share of its part: with 12 runs (6 a worker, under 2 s of work)
+    # the start alone held 2 workers to about 1 worker's speed on any machine.
+    runs = 12 if quick else 80
     tmp = tempfile.mkdtemp(prefix="rb", dir="/tmp")
     try:
-        print(f"\n### random_navigation campaigns ({runs} runs of n=3, SQLite, runs/s from the first run)")
-        print("| executor | 1 worker | 2 workers | speed-up |\n|---|---|---|---|")
+        print(f"\n### random_navigation campaigns ({runs} runs of n=3, SQLite, runs/s from the first run; "
+              "warm: once each worker made its first run)")
+        print("| executor | 1 worker | 2 workers | speed-up | warm 1 | warm 2 | warm speed-up |\n"
+              "|---|---|---|---|---|---|---|")
+        speedups: dict[str, tuple[float, float]] = {}
         for ex in ("local", *(("ray",) if has_ray else ())):
             if ex == "ray":  # one cluster for both rows: its start is measured below
                 import ray
 
                 ray.init(num_cpus=2, include_dashboard=False, _temp_dir=str(Path(tmp) / "ray"),
                          logging_level="ERROR", log_to_driver=False)
-            r1 = stat([collect_rate(ex, 1, runs, str(Path(tmp) / f"{ex}1-{k}.db")) for k in range(2)]).median
-            r2 = stat([collect_rate(ex, 2, runs, str(Path(tmp) / f"{ex}2-{k}.db")) for k in range(2)]).median
-            print(f"| {ex} | {r1:.2f} | {r2:.2f} | {r2 / r1:.2f} |", flush=True)
+            one: list[Rate] = []
+            two: list[Rate] = []
+            for k in range(2):  # interleaved, so the machine's noise hits both alike
+                one.append(collect_rate(ex, 1, runs, str(Path(tmp) / f"{ex}1-{k}.db")))
+                two.append(collect_rate(ex, 2, runs, str(Path(tmp) / f"{ex}2-{k}.db")))
+            r1, r2 = stat([r.whole for r in one]).median, stat([r.whole for r in two]).median
+            w1, w2 = stat([r.warm for r in one]).median, stat([r.warm for r in two]).median
+            speedups[ex] = (r2 / r1, w2 / w1)
+            print(f"| {ex} | {r1:.2f} | {r2:.2f} | {r2 / r1:.2f} | {w1:.2f} | {w2:.2f} | {w2 / w1:.2f} |", flush=True)
             if ex == "ray":
                 ray.shutdown()
+        print("\nspeed-up with 2 workers (floor 1.6 on 2 idle cores): "
+              + "; ".join(f"{ex} {a:.2f} (warm {b:.2f})" for ex, (a, b) in speedups.items()))
         if has_ray:
             print("\n### Executor overhead (s)")
             for k, v in overheads(str(Path(tmp) / "ray")).items():

@@ -199,6 +199,9 @@ def evaluate(
         "--allow-training-runs",
         help="Score even on runs that repeat a scored model's training runs (same plan, world, seed and "
              "arguments) or when they cannot be known; stored with the evaluation.")] = False,
+    jobs: Annotated[int, typer.Option("--jobs", min=1, help="Workers running the evaluation's runs (1: in this process).")] = 1,
+    executor: Annotated[str, typer.Option("--executor", help="Where workers run: local (a process pool) or ray.")] = "local",
+    ray_address: Annotated[str | None, typer.Option("--ray-address", metavar="ADDR", help="Ray cluster to use (default: RAY_ADDRESS, else a local one).")] = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Run a plan and compare learned models and programmed functions with what happened.
@@ -209,7 +212,7 @@ def evaluate(
 
     result = stage(model, plan, store_url(store), plan_name=plan_name, baselines=baseline or (), runs=runs,
                    seed=seed, world_file=world, lock_timeout=lock_timeout(lock_wait),
-                   allow_training_runs=allow_training_runs)
+                   allow_training_runs=allow_training_runs, jobs=jobs, executor=executor, ray_address=ray_address)
     warnings = [f"--allow-training-runs: scored on {len(result.held_out.repeats)} run(s) that repeat training "
                 f"runs ({', '.join(sorted({f'{r.model} v{r.version}' for r in result.held_out.repeats}))}): "
                 "these errors are not held-out errors"] if result.held_out.repeats else []
@@ -234,6 +237,8 @@ def figure7(
     switch_at: Annotated[int, typer.Option("--switch-at", min=0, help="Iterations with set-the-table before cook-pasta.")] = 15,
     out: Annotated[Path, typer.Option("--out", help="Directory for figure7.csv, figure7.png, report.md and the per-seed stores.")] = Path("data/results/figure7"),
     jobs: Annotated[int, typer.Option("--jobs", min=1, help="Processes: seeds run in parallel (with one seed, its artificial collection runs beside the natural one).")] = 2,
+    executor: Annotated[str, typer.Option("--executor", help="Where workers run: local (a process pool) or ray (seeds, and each iteration's artificial collection beside the natural one, as Ray tasks).")] = "local",
+    ray_address: Annotated[str | None, typer.Option("--ray-address", metavar="ADDR", help="Ray cluster to use (default: RAY_ADDRESS, else a local one).")] = None,
     artificial: Annotated[int, typer.Option("--artificial", min=1, help="Random navigation tasks per iteration.")] = 30,
     world: WorldOpt = None,
     strict: Annotated[bool, typer.Option("--strict", help="Exit 1 when a claim of the paper fails (without it the exit code is 0 whatever the claims; the report says PASS or FAIL).")] = False,
@@ -253,7 +258,8 @@ def figure7(
                       enabled=not json_out) as advance:
         result = stage(seed_list, iterations=iterations, switch_at=switch_at, out=out, jobs=jobs,
                        artificial=artificial, force=force, world=world, strict=strict,
-                       on_iteration=lambda s, i: advance(1, f"seed {s}, iteration {i}"))
+                       on_iteration=lambda s, i: advance(1, f"seed {s}, iteration {i}"),
+                       executor=executor, ray_address=ray_address)
     if json_out:
         print_json(result.to_json())
     else:

@@ -12,7 +12,8 @@ already complete and replaces a RUNNING row left by a dead attempt
 (:class:`CampaignSink`). Before its chunk, a worker also skips the indices already
 complete, so a retried chunk repeats only the runs that were cut off.
 
-Executors:
+Executors (:class:`Fanout`, roll's one way of running tasks in parallel: campaigns,
+``roll evaluate --runs`` and ``roll experiment figure7`` use it):
 
 - ``local`` with ``jobs == 1``: in this process, exactly the path of ``roll collect``
   (:func:`roll_cli.stages.run.collect`), one run after the other.
@@ -21,6 +22,9 @@ Executors:
 - ``ray``: the same chunks as Ray tasks, on the cluster at ``--ray-address`` /
   ``RAY_ADDRESS``, or on a local cluster started here with its folders under
   :func:`ray_temp_dir`. Ray is imported only then.
+
+``--executor`` and ``--jobs`` are checked by :func:`check_executor`, the same one-line
+errors for every command.
 
 Stores: workers write their own runs (one transaction per run) to PostgreSQL, and to a
 SQLite file on this machine (WAL). A SQLite store with a Ray cluster that has other
@@ -310,10 +314,7 @@ def run_campaign(params: CampaignParams, store_url: str, *, jobs: int = 1, execu
 
     from roll_cli.store import open_store
 
-    if executor not in EXECUTORS:
-        raise RollError(f"--executor must be one of {', '.join(EXECUTORS)}, not {executor!r}")
-    if jobs < 1:
-        raise RollError("--jobs must be at least 1")
+    check_executor(executor, jobs)
     from roll_cli.store.engine import parse_target
 
     url = worker_url(store_url)
@@ -322,7 +323,6 @@ def run_campaign(params: CampaignParams, store_url: str, *, jobs: int = 1, execu
     if target.backend == "sqlite" and target.path is None:
         raise RollError("an in-memory store cannot hold a campaign (each open is a new database): "
                         "use a file or PostgreSQL store")
-    ray = import_ray() if executor == "ray" else None
     cid, todo = prepare(params, url, resume)
     if on_start is not None:
         on_start(cid, len(todo))
@@ -341,10 +341,7 @@ def run_campaign(params: CampaignParams, store_url: str, *, jobs: int = 1, execu
             out.add(run_chunk(params, url, cid, todo, on_run=_counting(out.campaign, on_progress)))
         else:
             with open_store(url, readonly=True, lock_timeout=params.lock_timeout) as store:
-                if ray is None:
-                    _run_pool(params, url, cid, todo, jobs, out, store, on_progress)
-                else:
-                    _run_ray(ray, params, url, cid, todo, jobs, ray_address, out, store, on_progress)
+                _run_parallel(params, url, cid, todo, jobs, executor, ray_address, out, store, on_progress)
     except KeyboardInterrupt:
         raise Interrupted(cid) from None
     except BrokenProcessPool:
@@ -372,75 +369,197 @@ def _counting(first: CampaignRow, on_progress: Callable[[CampaignRow], None] | N
     return on_run
 
 
-def _run_pool(params: CampaignParams, url: str, cid: int, todo: list[int], jobs: int, out: CampaignOutcome,
-              store: ExperienceStore, on_progress: Callable[[CampaignRow], None] | None) -> None:
-    """The local executor: a ``forkserver`` process pool, one task per chunk."""
-    import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+def _run_parallel(params: CampaignParams, url: str, cid: int, todo: list[int], jobs: int, executor: str,
+                  address: str | None, out: CampaignOutcome, store: ExperienceStore,
+                  on_progress: Callable[[CampaignRow], None] | None) -> None:
+    """The campaign's chunks on the pool or on Ray (:class:`Fanout`); progress read from
+    the store. On Ray, a chunk whose every attempt died leaves indices behind: one more
+    pass over them once every chunk is done."""
+    passes = {"rest": executor == "ray"}
 
-    ctx = multiprocessing.get_context("forkserver")  # workers fork from a server that imported roll once
-    ctx.set_forkserver_preload(["roll_cli.stages.campaign", "roll_cli.stages.run", "roll_cli.automata",
-                                "roll_cli.plan", "roll_cli.store"])
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
-    try:
-        pending = {pool.submit(run_chunk, params, url, cid, c) for c in chunks_of(todo, jobs)}
-        while pending:
-            done, pending = wait(pending, timeout=POLL, return_when=FIRST_COMPLETED)
-            for f in done:
-                out.add(f.result())
-            if on_progress is not None:
-                on_progress(store.campaign(cid))
-    except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)
-        for p in list((getattr(pool, "_processes", None) or {}).values()):  # running chunks too: resumable
-            p.terminate()
-        raise
-    pool.shutdown()
+    def more() -> list[tuple[Any, ...]]:
+        if not passes.pop("rest", False):
+            return []
+        rest = store.campaign_missing(cid)
+        return [(params, url, cid, rest)] if rest else []
+
+    with Fanout(executor, jobs, address, backend=store.backend) as fan:
+        fan.run(run_chunk, [(params, url, cid, c) for c in chunks_of(todo, jobs)],
+                on_result=lambda _k, r: out.add(r),
+                on_poll=None if on_progress is None else lambda: on_progress(store.campaign(cid)),
+                more=more)
 
 
-def _run_ray(ray: Any, params: CampaignParams, url: str, cid: int, todo: list[int], jobs: int,
-             address: str | None, out: CampaignOutcome, store: ExperienceStore,
-             on_progress: Callable[[CampaignRow], None] | None) -> None:
-    """The Ray executor: one task per chunk (retried by Ray if its worker dies).
-
-    Ray prints its notices (a worker died, ...) on the driver's stdout, from its own
-    threads: stdout is stderr meanwhile, so ``--json`` output stays JSON."""
-    import contextlib
-    import sys
-
-    with contextlib.redirect_stdout(sys.stderr):
-        _run_ray_tasks(ray, params, url, cid, todo, jobs, address, out, store, on_progress)
+def check_executor(executor: str, jobs: int) -> Any:
+    """The one check of ``--executor`` and ``--jobs`` (``roll collect``, ``roll evaluate``,
+    ``roll experiment figure7``): ``ray`` (the module) for ``--executor ray``, else
+    ``None``; a one-line :class:`RollError` for anything else, before any work."""
+    if executor not in EXECUTORS:
+        raise RollError(f"--executor must be one of {', '.join(EXECUTORS)}, not {executor!r}")
+    if jobs < 1:
+        raise RollError("--jobs must be at least 1")
+    return import_ray() if executor == "ray" else None
 
 
-def _run_ray_tasks(ray: Any, params: CampaignParams, url: str, cid: int, todo: list[int], jobs: int,
-                   address: str | None, out: CampaignOutcome, store: ExperienceStore,
-                   on_progress: Callable[[CampaignRow], None] | None) -> None:
-    started = connect_ray(ray, address, jobs, store.backend)
-    try:
-        task = ray.remote(max_retries=3, num_cpus=1)(run_chunk)
-        queue = chunks_of(todo, jobs)
-        pending: list[Any] = []
+def check_shared_store(url: str) -> None:
+    """Workers in other processes open the store themselves: an in-memory SQLite store
+    (each open is a new database) is refused."""
+    from roll_cli.store.engine import parse_target
+
+    target = parse_target(url)
+    if target.backend == "sqlite" and target.path is None:
+        raise RollError("an in-memory store cannot be shared with workers (each open is a new database): "
+                        "use a file or PostgreSQL store")
+
+
+#: Modules the local pool's forkserver imports once, before it forks a worker.
+PRELOAD = ("roll_cli.stages.campaign", "roll_cli.stages.run", "roll_cli.automata", "roll_cli.plan",
+           "roll_cli.store")
+
+
+class Fanout:
+    """roll's one way of running tasks in parallel: ``local``, a ``forkserver`` process
+    pool on this machine (roll preloaded, D104); ``ray``, Ray tasks on the cluster at
+    ``address`` / ``RAY_ADDRESS`` or on a local one started here (:func:`connect_ray`).
+
+    A context manager: entering connects to Ray (or does nothing for the pool, which is
+    made by the first :meth:`run`); leaving shuts down what it started. Campaigns
+    (:func:`run_campaign`), ``roll evaluate --runs`` and ``roll experiment figure7`` use
+    it, so each task is a plain function of plain (picklable) arguments.
+
+    While on Ray, stdout is stderr: Ray prints its notices (a worker died, ...) on the
+    driver's stdout from its own threads, and ``--json`` output must stay JSON.
+    """
+
+    def __init__(self, executor: str, jobs: int, address: str | None = None, *, backend: str = "sqlite",
+                 preload: Sequence[str] = ()) -> None:
+        self.ray = check_executor(executor, jobs)
+        self.jobs = jobs
+        self.address = address
+        self.backend = backend
+        self.preload = (*PRELOAD, *preload)
+        self._started = False
+        self._stack: Any = None
+        self._pool: Any = None
+
+    def __enter__(self) -> Fanout:
+        import contextlib
+        import sys
+
+        self._stack = contextlib.ExitStack()
+        if self.ray is not None:
+            self._stack.enter_context(contextlib.redirect_stdout(sys.stderr))
+            try:
+                self._started = connect_ray(self.ray, self.address, self.jobs, self.backend)
+            except BaseException:
+                self._stack.close()
+                raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
         try:
-            while queue or pending:
-                while queue and len(pending) < jobs:  # at most `jobs` chunks in flight
-                    pending.append(task.remote(params, url, cid, queue.pop(0)))
-                done, pending = ray.wait(pending, num_returns=1, timeout=POLL)
+            if self._pool is not None:
+                self._pool.shutdown()
+            if self._started:
+                self.ray.shutdown()
+        finally:
+            self._stack.close()
+
+    def queue(self) -> Any:
+        """A queue that tasks may ``put`` to and the driver drains (:meth:`drain`): a Ray
+        queue (an actor) on Ray; ``None`` for the pool (tasks get no queue there)."""
+        if self.ray is None:
+            return None
+        from ray.util.queue import Queue
+
+        return Queue()
+
+    def drain(self, queue: Any) -> list[Any]:
+        """What tasks put to a :meth:`queue` since the last drain."""
+        if queue is None:
+            return []
+        n = queue.qsize()
+        return list(queue.get_nowait_batch(n)) if n else []
+
+    def run(self, task: Callable[..., Any], calls: Sequence[tuple[Any, ...]], *,
+            on_result: Callable[[int, Any], None], on_poll: Callable[[], None] | None = None,
+            more: Callable[[], Sequence[tuple[Any, ...]]] | None = None, retries: int = 3,
+            cpus: int = 1) -> None:
+        """Run ``task(*call)`` for every call, at most ``jobs`` CPUs' worth at a time
+        (a task takes ``cpus``: on Ray it reserves them, and ``jobs // cpus`` tasks are in
+        flight; the pool runs ``jobs // cpus`` processes);
+        ``on_result(k, result)`` as call ``k`` finishes (in any order), ``on_poll`` about
+        every :data:`POLL` seconds. Once every call is done, ``more()`` may give further
+        calls (numbered on). On Ray a task whose worker died is retried ``retries``
+        times. On any exception (Ctrl-C too), pending tasks are cancelled and running
+        ones stopped, then it is raised."""
+        slots = max(1, self.jobs // cpus)
+        if self.ray is not None:
+            self._run_ray(task, calls, on_result, on_poll, more, retries, slots, cpus)
+        else:
+            self._run_pool(task, calls, on_result, on_poll, more, slots)
+
+    def _run_pool(self, task: Callable[..., Any], calls: Sequence[tuple[Any, ...]],
+                  on_result: Callable[[int, Any], None], on_poll: Callable[[], None] | None,
+                  more: Callable[[], Sequence[tuple[Any, ...]]] | None, slots: int) -> None:
+        import multiprocessing
+        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+        if self._pool is None:
+            ctx = multiprocessing.get_context("forkserver")  # workers fork from a server that imported roll once
+            ctx.set_forkserver_preload(list(self.preload))
+            self._pool = ProcessPoolExecutor(max_workers=slots, mp_context=ctx)
+        pool = self._pool
+        try:
+            batch, n = list(calls), 0
+            while batch:
+                futs = {pool.submit(task, *c): n + k for k, c in enumerate(batch)}
+                n += len(batch)
+                pending = set(futs)
+                while pending:
+                    done, pending = wait(pending, timeout=POLL, return_when=FIRST_COMPLETED)
+                    for f in done:
+                        on_result(futs[f], f.result())
+                    if on_poll is not None:
+                        on_poll()
+                batch = list(more()) if more is not None else []
+        except BaseException:
+            self._pool = None
+            pool.shutdown(wait=False, cancel_futures=True)
+            for p in list((getattr(pool, "_processes", None) or {}).values()):  # running tasks too
+                p.terminate()
+            raise
+
+    def _run_ray(self, task: Callable[..., Any], calls: Sequence[tuple[Any, ...]],
+                 on_result: Callable[[int, Any], None], on_poll: Callable[[], None] | None,
+                 more: Callable[[], Sequence[tuple[Any, ...]]] | None, retries: int, slots: int,
+                 cpus: int) -> None:
+        ray = self.ray
+        remote = ray.remote(max_retries=retries, num_cpus=cpus)(task)
+        queue = list(enumerate(calls))
+        n = len(queue)
+        pending: dict[Any, int] = {}
+        try:
+            while True:
+                while queue and len(pending) < slots:  # at most `jobs` CPUs' worth in flight
+                    k, c = queue.pop(0)
+                    pending[remote.remote(*c)] = k
+                if not pending:
+                    extra = list(more()) if more is not None else []
+                    if not extra:
+                        break
+                    queue = list(enumerate(extra, start=n))
+                    n += len(extra)
+                    continue
+                done, _ = ray.wait(list(pending), num_returns=1, timeout=POLL)
                 for ref in done:
-                    out.add(ray.get(ref))
-                if on_progress is not None:
-                    on_progress(store.campaign(cid))
+                    on_result(pending.pop(ref), ray.get(ref))
+                if on_poll is not None:
+                    on_poll()
         except BaseException:
             for ref in pending:
                 ray.cancel(ref, force=True)
             raise
-        # a chunk whose every attempt died leaves indices behind: one more pass over them
-        rest = store.campaign_missing(cid)
-        if rest:
-            out.add(ray.get(task.remote(params, url, cid, rest)))
-    finally:
-        if started:
-            ray.shutdown()
-
 
 def connect_ray(ray: Any, address: str | None, jobs: int, backend: str) -> bool:
     """Connect to the cluster at ``address`` / ``RAY_ADDRESS``, or start a local one

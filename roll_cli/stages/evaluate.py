@@ -21,12 +21,14 @@ Evaluation seeds default to :data:`DEFAULT_EVALUATION_SEED` and up, a range that
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from datetime import datetime
 from pathlib import Path
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 from roll_cli.core.errors import LearningError, SpecError
-from roll_cli.core.records import Experience
+from roll_cli.core.records import Experience, RunInfo, RunSummary
 from roll_cli.evaluation import PredictorScore, score
 from roll_cli.stages.learn import learned_functions_for
 from roll_cli.stages.run import RunResult, effective_rates, execute, load_specs
@@ -320,11 +322,141 @@ class _Runs:
     held_out: HeldOutCheck
 
 
+@dataclass(frozen=True)
+class RunsOn:
+    """Where the evaluation runs execute: ``jobs`` workers on ``executor`` (``local``: in
+    this process with one job, else a process pool; ``ray``: Ray tasks), as a
+    campaign's runs (:class:`roll_cli.stages.campaign.Fanout`)."""
+
+    jobs: int = 1
+    executor: str = "local"
+    ray_address: str | None = None
+
+    @property
+    def parallel(self) -> bool:
+        """Whether the runs leave this process."""
+        return self.executor == "ray" or self.jobs > 1
+
+
+@dataclass(frozen=True)
+class EvaluationRuns:
+    """What a worker needs to make a chunk of evaluation runs: plain data, paths
+    absolute (a worker's working directory is not the driver's)."""
+
+    plan_file: str
+    plan_name: str | None
+    world: str | None
+    collect: str
+    command: str
+    lock_timeout: float | None = None
+
+
+@dataclass(frozen=True)
+class MadeRun:
+    """An evaluation run a worker made and did not store: its result (run id 0, plain
+    arguments) and its wall times. The driver stores it (:func:`_store_made`)."""
+
+    result: RunResult
+    started: datetime
+    ended: datetime
+
+
+class _HeldSink:
+    """The sink of a worker's evaluation runs: nothing is written, the wall times are kept."""
+
+    def __init__(self) -> None:
+        self.started: list[datetime] = []
+        self.ended: list[datetime] = []
+
+    def register_specs(self, specs: Sequence[tuple[str, str, str, str]]) -> dict[str, int]:
+        return {}
+
+    def begin(self, info: RunInfo, started: datetime) -> int:
+        self.started.append(started)
+        return 0
+
+    def finish(self, run_id: int, summary: RunSummary, experiences: Sequence[Experience],
+               spec_ids: Mapping[str, int], ended: datetime) -> None:
+        self.ended.append(ended)
+
+
+def make_evaluation_runs(p: EvaluationRuns, store_url: str, seeds: Sequence[int]) -> list[MadeRun]:
+    """A worker's task: the evaluation runs of ``seeds``, made in this process exactly as
+    :func:`_run_evaluation` makes them in the driver (same plan, world, collect spec and
+    learned functions of the plan, served from the store, read only), returned unstored."""
+    from roll_cli.automata import AutomataListener
+    from roll_cli.core.values import to_plain
+    from roll_cli.store import open_store
+
+    with open_store(store_url, readonly=True, lock_timeout=p.lock_timeout) as store:
+        session = open_session(p.plan_file, world_file=p.world, learned=learned_functions_for(store, (), p.plan_file))
+        try:
+            specs = load_specs([p.collect], session)
+            listener = AutomataListener(specs, functions=session.functions, fluents=session.world)
+            sink = _HeldSink()
+            results = execute(session, sink, p.plan_name, {}, seeds, automata=listener, store_experiences=False,
+                              command=p.command)
+        finally:
+            session.close()
+    out = []
+    for r, t0, t1 in zip(results, sink.started, sink.ended, strict=True):
+        s = r.summary  # read-only mappings (arguments, locals) are not picklable: plain dicts to the driver
+        info = replace(s.info, args=to_plain(dict(s.info.args)))
+        tasks = tuple(replace(t, args=dict(t.args), locals=dict(t.locals)) for t in s.tasks)
+        out.append(MadeRun(replace(r, summary=replace(s, info=info, tasks=tasks)), t0, t1))
+    return out
+
+
+def _store_made(sink: StoreSink, made: MadeRun, plan_file: str) -> RunResult:
+    """Store a worker's run as the driver's own run would be (its plan file as the
+    driver names it); the result with its run id."""
+    s = made.result.summary
+    info = replace(s.info, plan_file=plan_file, args=MappingProxyType(dict(s.info.args)))
+    tasks = tuple(replace(t, args=MappingProxyType(dict(t.args)), locals=MappingProxyType(dict(t.locals)))
+                  for t in s.tasks)
+    summary = replace(s, info=info, tasks=tasks)
+    run_id = sink.begin(info, made.started)
+    sink.finish(run_id, summary, (), {}, made.ended)
+    return replace(made.result, run_id=run_id, summary=summary)
+
+
+def _fan_out_runs(store: ExperienceStore, store_url: str, sink: StoreSink, p: EvaluationRuns,
+                  seeds: Sequence[int], on: RunsOn) -> list[RunResult]:
+    """The evaluation runs on ``on``'s workers, in chunks of seeds as a campaign's
+    (:func:`roll_cli.stages.campaign.chunks_of`); the driver stores them in seed order
+    as the chunks come back, so the stored runs (ids included) are those of the runs
+    made here, whatever the executor and the number of workers."""
+    from roll_cli.stages.campaign import Fanout, absolute, chunks_of, worker_url
+
+    chunks = chunks_of(list(seeds), on.jobs)
+    back: dict[int, list[MadeRun]] = {}
+    results: list[RunResult] = []
+    nxt = [0]  # the next chunk to store
+
+    def on_result(k: int, made: list[MadeRun]) -> None:
+        back[k] = made
+        while nxt[0] in back:
+            results.extend(_store_made(sink, m, p.plan_file) for m in back.pop(nxt[0]))
+            nxt[0] += 1
+
+    task = replace(p, plan_file=absolute(p.plan_file), world=None if p.world is None else absolute(p.world),
+                   collect=absolute(p.collect))
+    with Fanout(on.executor, on.jobs, on.ray_address, backend=store.backend,
+                preload=("roll_cli.stages.evaluate",)) as fan:
+        fan.run(make_evaluation_runs, [(task, worker_url(store_url), c) for c in chunks], on_result=on_result)
+    if [r.summary.info.seed for r in results] != list(seeds):  # a worker's bug, never silently half an evaluation
+        raise LearningError(f"the workers returned the runs of seeds {[r.summary.info.seed for r in results]}, "
+                            f"not {list(seeds)}")
+    return results
+
+
 def _run_evaluation(store: ExperienceStore, scored: Sequence[_Scored], source: _Source, plan_file: str | Path, *,
                     plan_name: str | None, baselines: Sequence[str], runs: int, seed: int | None,
-                    world_file: str | None, allow_training_runs: bool, command: str) -> _Runs:
+                    world_file: str | None, allow_training_runs: bool, command: str,
+                    store_url: str, lock_timeout: float | None = None, on: RunsOn = RunsOn()) -> _Runs:
     """Check the baselines, the plan and the held-out seeds, then make the runs (their
-    experiences are kept in memory, not stored: held-out data).
+    experiences are kept in memory, not stored: held-out data), here or on ``on``'s
+    workers.
 
     Raises:
         TrainingRunsError: a run would repeat a training run (without ``allow_training_runs``).
@@ -347,10 +479,17 @@ def _run_evaluation(store: ExperienceStore, scored: Sequence[_Scored], source: _
         if not held_out.clean and not allow_training_runs:
             raise TrainingRunsError(held_out.message())
         sink = StoreSink(store, tick=session.world.dt, rates=effective_rates(specs, session.world.dt))
-        results = execute(session, sink, plan, args, seeds, automata=listener, store_experiences=False,
-                          command=command)
+        if not on.parallel:
+            results = execute(session, sink, plan, args, seeds, automata=listener, store_experiences=False,
+                              command=command)
+        else:  # everything checked here (nothing run), then the runs on the workers
+            execute(session, sink, plan, args, [], automata=listener, store_experiences=False, command=command)
     finally:
         session.close()
+    if on.parallel:
+        p = EvaluationRuns(plan_file=str(plan_file), plan_name=plan, world=world_file, collect=str(source.collect),
+                           command=command, lock_timeout=lock_timeout)
+        results = _fan_out_runs(store, store_url, sink, p, seeds, on)
     return _Runs(plan, results, base, held_out)
 
 
@@ -394,7 +533,8 @@ def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, pl
              baselines: Sequence[str] = (), runs: int = 1, seed: int | None = None,
              world_file: str | None = None, names: dict[str, str] | None = None,
              evaluation_name: str | None = None, lock_timeout: float | None = None,
-             allow_training_runs: bool = False, command: str = "evaluate") -> EvaluateResult:
+             allow_training_runs: bool = False, command: str = "evaluate", jobs: int = 1,
+             executor: str = "local", ray_address: str | None = None) -> EvaluateResult:
     """Run ``plan`` ``runs`` times and score each model and baseline on its tasks.
 
     Args:
@@ -414,6 +554,12 @@ def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, pl
             runs, or when its training runs cannot be known; stored in the evaluation's meta.
         command: The roll command that makes the runs, stored with each run
             (``experiment`` when figure 7 evaluates).
+        jobs, executor, ray_address: Where the runs execute, as a campaign's runs
+            (``roll collect --jobs --executor --ray-address``): with one local job in
+            this process; else in chunks of seeds on a process pool or on Ray. Run
+            ``i``'s seed is ``seed + i`` whichever worker makes it; workers return their
+            runs and this process stores them in seed order, so the stored runs and
+            evaluations do not depend on the executor or the number of workers.
 
     Raises:
         TrainingRunsError: an evaluation run would repeat a training run of a scored
@@ -424,10 +570,15 @@ def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, pl
             no task of the learning problem's automaton raises LearningError after the
             runs: those runs are complete and stay stored as runs (not as experience).
     """
+    from roll_cli.stages.campaign import check_executor, check_shared_store
     from roll_cli.store import open_store
 
     if not models:
         raise SpecError("give at least one --model")
+    on = RunsOn(jobs, executor, ray_address)
+    check_executor(executor, jobs)  # bad options, or Ray missing: exit 2 before the store is opened
+    if on.parallel:
+        check_shared_store(store_url)
     labels = dict(names or {})
     store = open_store(store_url, create=False, lock_timeout=lock_timeout)
     try:
@@ -435,7 +586,7 @@ def evaluate(models: Sequence[str], plan_file: str | Path, store_url: str, *, pl
         source = _source(scored)
         done = _run_evaluation(store, scored, source, plan_file, plan_name=plan_name, baselines=baselines, runs=runs,
                                seed=seed, world_file=world_file, allow_training_runs=allow_training_runs,
-                               command=command)
+                               command=command, lock_timeout=lock_timeout, on=on, store_url=store_url)
         per_run = {r.run_id: preds for r in done.results if (preds := _predict_run(r, scored, source, done, labels))}
         predictions = [x for preds in per_run.values() for x in preds]
         if not predictions:

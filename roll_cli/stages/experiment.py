@@ -175,11 +175,17 @@ class SeedRows:
 
 def run_seed(seed: int, *, iterations: int, switch_at: int, out: Path, artificial: int = 30,
              parallel_artificial: bool = False, world: str | None = None,
-             on_iteration: Callable[[int, int], None] | None = None) -> SeedRows:
+             on_iteration: Callable[[int, int], None] | None = None, artificial_on: str = "process") -> SeedRows:
     """The whole protocol for one seed, on its own fresh store, in ``world`` (a layout
     file, a shipped world's name, ``toy``; ``None``: the default kitchen) for every
     stage, with claim 3's second reading at iteration ``switch_at + 1`` (module doc).
-    Returns its rows."""
+    Returns its rows.
+
+    With ``parallel_artificial``, each iteration's step 2 (the artificial collection)
+    runs beside step 1 (the natural one), on the same store, in a second process that
+    lives as long as the seed: a one-process pool (``artificial_on="process"``), or a
+    Ray actor (``"ray"``, when this runs in a Ray task itself; the actor takes no CPU of
+    its own: the seed's task reserved two)."""
     from roll_cli.stages.abstract import abstract
     from roll_cli.stages.evaluate import evaluate
     from roll_cli.stages.learn import learn
@@ -195,7 +201,9 @@ def run_seed(seed: int, *, iterations: int, switch_at: int, out: Path, artificia
     replayed = True
     names = {"navigation_time_natural": NATURAL, "navigation_time_artificial": ARTIFICIAL, BASELINE: PROGRAMMED}
     base = 10_000 * seed
-    pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) if parallel_artificial else None
+    pool = (ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"))
+            if parallel_artificial and artificial_on != "ray" else None)
+    beside = _artificial_actor() if parallel_artificial and artificial_on == "ray" else None
     try:
         for i in range(1, iterations + 1):
             plan = plan_for(i, switch_at)
@@ -209,12 +217,22 @@ def run_seed(seed: int, *, iterations: int, switch_at: int, out: Path, artificia
                     sc = pre.score(name)
                     second.append(Row(seed, i, plan, name, sc.n_train or 0, sc.mae))
             fut: Future[int] | None = None
+            ref: Any = None
             if pool is not None:
                 fut = pool.submit(_collect_artificial, store, base + 1000 + i, artificial, world)
-            collect([SPEC], PLANS[plan], store, runs=1, seed=base + i, command="experiment", trace=False,
-                    world_file=world)
+            elif beside is not None:
+                ref = beside.collect.remote(store, base + 1000 + i, artificial, world)
+            try:
+                collect([SPEC], PLANS[plan], store, runs=1, seed=base + i, command="experiment", trace=False,
+                        world_file=world)
+            except BaseException:
+                if ref is not None:
+                    _ray_module().cancel(ref, force=True)
+                raise
             if fut is not None:
                 fut.result()
+            elif ref is not None:
+                _ray_module().get(ref)
             else:
                 _collect_artificial(store, base + 1000 + i, artificial, world)
             for a in ABSTRACTIONS:
@@ -232,7 +250,33 @@ def run_seed(seed: int, *, iterations: int, switch_at: int, out: Path, artificia
     finally:
         if pool is not None:
             pool.shutdown()
+        if beside is not None:
+            _ray_module().kill(beside)
     return SeedRows(rows, second, replayed)
+
+
+def _ray_module() -> Any:
+    import ray
+
+    return ray
+
+
+class ArtificialCollector:
+    """Step 2 of a seed's iterations, as a Ray actor: one process for the seed's whole
+    protocol, so its imports and world load are paid once, not per iteration (Ray stops
+    an idle task worker beyond its CPU count within a second: as tasks, every step 2
+    started a fresh process, measured 6 processes for 2 seeds x 3 iterations)."""
+
+    def collect(self, store: str, seed: int, n: int, world: str | None) -> int:
+        """One artificial collection (:func:`_collect_artificial`)."""
+        return _collect_artificial(store, seed, n, world)
+
+
+def _artificial_actor() -> Any:
+    """A seed's :class:`ArtificialCollector` (in the seed's Ray task). It reserves no CPU
+    (the seed's task reserved two) and is not restarted: a dead one fails the seed's
+    task, which Ray then retries from a fresh store only if its own worker died."""
+    return _ray_module().remote(num_cpus=0, max_restarts=0)(ArtificialCollector).remote()
 
 
 def seed_store(out: Path, seed: int) -> Path:
@@ -273,6 +317,45 @@ def check_figure7_outputs(seeds: Sequence[int], out: Path, *, force: bool) -> No
 
 def _worker(seed: int, kwargs: dict[str, Any], queue: Any) -> SeedRows:
     return run_seed(seed, on_iteration=lambda s, i: queue.put((s, i)), **kwargs)
+
+
+def run_seed_task(seed: int, kwargs: dict[str, Any], queue: Any) -> SeedRows:
+    """One seed's protocol as a Ray task; each iteration done is put to ``queue``."""
+    return run_seed(seed, on_iteration=lambda s, i: queue.put((s, i)), **kwargs)
+
+
+def _seeds_on_ray(seeds: Sequence[int], kwargs: dict[str, Any], *, jobs: int, address: str | None,
+                  tick: Callable[[int, int], None]) -> list[SeedRows]:
+    """Every seed as a Ray task (:class:`roll_cli.stages.campaign.Fanout`). With
+    ``jobs`` at least twice the seeds, each seed's step 2 runs beside its step 1 in an
+    actor of the seed's (:class:`ArtificialCollector`) and the seed's task reserves two
+    CPUs (so at most ``jobs // 2`` seeds at a time); else one CPU, at most ``jobs`` seeds
+    at a time, each seed's steps in turn (the local executor's rule too: the second
+    process only where a CPU is left). The seeds' stores are SQLite files under
+    ``--out``: a cluster of several nodes is refused, as for a campaign (D100). A seed
+    whose worker died is retried once, from a fresh store."""
+    from roll_cli.stages.campaign import Fanout, absolute
+
+    world = kwargs.get("world")
+    beside = jobs >= 2 * len(seeds)
+    kw = {**kwargs, "out": Path(kwargs["out"]).resolve(), "world": None if world is None else absolute(world),
+          "parallel_artificial": beside, "artificial_on": "ray"}
+    results: dict[int, SeedRows] = {}
+    with Fanout("ray", jobs, address, backend="sqlite") as fan:
+        from ray.util.queue import Queue
+
+        queue = Queue(actor_options={"num_cpus": 0})
+        try:
+            def poll() -> None:
+                for s, i in fan.drain(queue):
+                    tick(s, i)
+
+            fan.run(run_seed_task, [(s, kw, queue) for s in seeds], on_result=results.__setitem__, on_poll=poll,
+                    retries=1, cpus=2 if beside else 1)
+            poll()
+        finally:
+            queue.shutdown()
+    return [results[k] for k in range(len(seeds))]
 
 
 #: ``--out`` of ``roll experiment figure7`` unless given (left out of the report's command).
@@ -336,16 +419,20 @@ def format_seeds(seeds: Sequence[int]) -> str:
 
 
 def figure7_command(seeds: Sequence[int], *, iterations: int, switch_at: int, artificial: int, jobs: int,
-                    world: str | None = None, out: Path = DEFAULT_OUT, strict: bool = False) -> str:
+                    world: str | None = None, out: Path = DEFAULT_OUT, strict: bool = False,
+                    executor: str = "local") -> str:
     """The ``roll experiment figure7`` command line that reproduces a run: every option
-    that changes what is computed or how it exits, ``--world`` and ``--out`` when not the
-    defaults (``--force`` and ``--json`` change neither, and are left out)."""
+    that changes what is computed or how it exits, ``--world``, ``--out`` and
+    ``--executor`` when not the defaults (``--force``, ``--json`` and ``--ray-address``
+    change neither, and are left out)."""
     import shlex
 
     words = ["roll", "experiment", "figure7", "--seeds", format_seeds(seeds), "--iterations", str(iterations),
              "--switch-at", str(switch_at), "--artificial", str(artificial), "--jobs", str(jobs)]
     if world is not None:
         words += ["--world", world]
+    if executor != "local":
+        words += ["--executor", executor]
     if Path(out) != DEFAULT_OUT:
         words += ["--out", str(out)]
     if strict:
@@ -364,22 +451,30 @@ def _check_world(world: str | None) -> None:
 
 def figure7(seeds: Sequence[int], *, iterations: int = 30, switch_at: int = 15, out: Path = DEFAULT_OUT,
             jobs: int = 2, artificial: int = 30, force: bool = False, world: str | None = None,
-            strict: bool = False, on_iteration: Callable[[int, int], None] | None = None) -> Figure7Result:
+            strict: bool = False, on_iteration: Callable[[int, int], None] | None = None,
+            executor: str = "local", ray_address: str | None = None) -> Figure7Result:
     """Run the protocol for every seed and write ``figure7.csv``, ``figure7.png`` and
     ``report.md`` to ``out``.
 
     With ``jobs`` > 1, seeds run in parallel processes; with one seed, the artificial
     collection of each iteration runs in a second process beside the natural one (two
-    collectors on one store). ``world`` (a layout file, a shipped world's name or
+    collectors on one store). With ``executor="ray"`` the seeds are Ray tasks (at most
+    ``jobs`` at a time, on the cluster at ``ray_address`` / ``RAY_ADDRESS`` or a local
+    one) and, with ``jobs`` > 1, each iteration's artificial collection is a Ray task
+    beside the natural one; ``figure7.csv`` is the local executor's, byte for byte (each
+    seed's runs, rows and models depend on its seed alone). ``world`` (a layout file, a shipped world's name or
     ``toy``; ``None``: the default kitchen) is passed to every stage.
     ``on_iteration(seed, iteration)`` is called after each iteration (for progress
     display). A failed claim is reported, not raised: ``strict`` only goes into the
     report's command (the CLI exits 1 with ``--strict`` when
     :attr:`Figure7Result.passed` is false).
     """
+    from roll_cli.stages.campaign import check_executor
+
     tick = on_iteration or (lambda s, i: None)
     seeds = list(dict.fromkeys(seeds))
     out = Path(out)
+    check_executor(executor, jobs)  # bad options, or Ray missing: exit 2 before any work
     check_figure7_outputs(seeds, out, force=force)
     _check_world(world)
     t0 = time.perf_counter()
@@ -387,7 +482,9 @@ def figure7(seeds: Sequence[int], *, iterations: int = 30, switch_at: int = 15, 
               "world": world}
     results: list[SeedRows] = []
     total = iterations * len(seeds)
-    if jobs > 1 and len(seeds) > 1:
+    if executor == "ray":
+        results = _seeds_on_ray(seeds, kwargs, jobs=jobs, address=ray_address, tick=tick)
+    elif jobs > 1 and len(seeds) > 1:
         ctx = mp.get_context("spawn")
         with ctx.Manager() as manager:
             queue = manager.Queue()
@@ -422,7 +519,7 @@ def figure7(seeds: Sequence[int], *, iterations: int = 30, switch_at: int = 15, 
     with atomic_path(out / "figure7.png", policy, what="result file") as tmp:
         plot(rows, tmp, switch_at=switch_at if iterations > switch_at else None)
     command = figure7_command(seeds, iterations=iterations, switch_at=switch_at, artificial=artificial, jobs=jobs,
-                              world=world, out=out, strict=strict)
+                              world=world, out=out, strict=strict, executor=executor)
     header = f"`{command}`: {wall:.0f} s wall on this machine."
     notes = _notes(second, robust, not_replayed, switch_at)
     with atomic_path(out / "report.md", policy, what="result file") as tmp:
