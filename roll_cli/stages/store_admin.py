@@ -41,6 +41,8 @@ class ExportFormat(StrEnum):
     CSV = "csv"
     JSONL = "jsonl"
     PARQUET = "parquet"
+    #: One run (``--run``) for Foxglove: :mod:`roll_cli.stages.export_mcap`.
+    MCAP = "mcap"
 
 
 def parse_duration(text: str) -> timedelta:
@@ -305,7 +307,8 @@ def prune_all(url: str, *, older_than: str | None = None, keep_last: int | None 
 
 def export(url: str, automaton: str | None, fmt: str = "csv", out: str | Path | None = None, *,
            spec_hash: str | None = None, stdout: IO[str] | None = None, force: bool = False,
-           lock_timeout: float | None = None, abstraction: str | None = None) -> dict[str, Any]:
+           lock_timeout: float | None = None, abstraction: str | None = None, run_id: int | None = None,
+           all_fluents: bool = False) -> dict[str, Any]:
     """Write the flattened experiences of an automaton, or the feature rows of an
     abstraction, as CSV, JSON lines or Parquet.
 
@@ -334,19 +337,30 @@ def export(url: str, automaton: str | None, fmt: str = "csv", out: str | Path | 
         abstraction: Export this abstraction's feature rows instead (one row per
             stored abstract row: ``source_id``, ``seq``, ``collected_at``,
             ``abstracted_at``, then the features).
+        run_id: With ``fmt="mcap"`` (and only then): the run to export
+            (:func:`roll_cli.stages.export_mcap.export_run`; needs ``out``).
+        all_fluents: With ``fmt="mcap"``: also every fluent at every tick of a run
+            recorded with ``--record-all``.
 
     Returns:
-        ``{"rows": n, "columns": [...], "out": path or None, "null_columns": [...]}``.
+        ``{"rows": n, "columns": [...], "out": path or None, "null_columns": [...]}``;
+        for MCAP :meth:`roll_cli.stages.export_mcap.McapExport.to_json` (``out``, ``run``,
+        ``messages``, ``channels``: messages per topic, ...).
     """
     from roll_cli.core.outputs import atomic_open, atomic_path, check_output
     from roll_cli.stages.session import output_policy
 
-    if (automaton is None) == (abstraction is None):
-        raise RollError("give one of --automaton/-a AUTOMATON and --abstraction NAME")
     try:
         kind = ExportFormat(fmt)
     except ValueError:
-        raise RollError(f"unknown export format {fmt!r}; use csv, jsonl or parquet") from None
+        raise RollError(f"unknown export format {fmt!r}; use csv, jsonl, parquet or mcap") from None
+    if kind is ExportFormat.MCAP:
+        return _export_mcap(url, run_id, out, automaton=automaton, abstraction=abstraction, spec_hash=spec_hash,
+                            all_fluents=all_fluents, force=force, lock_timeout=lock_timeout)
+    if run_id is not None or all_fluents:
+        raise RollError("--run and --all-fluents export one run as MCAP: give --format mcap")
+    if (automaton is None) == (abstraction is None):
+        raise RollError("give one of --automaton/-a AUTOMATON and --abstraction NAME")
     if kind is ExportFormat.PARQUET:
         try:
             import pyarrow  # noqa: F401
@@ -378,6 +392,25 @@ def export(url: str, automaton: str | None, fmt: str = "csv", out: str | Path | 
                 n = _write_text(fh, kind, cols, table.rows())
     return {"rows": n, "columns": list(cols), "out": str(path) if path is not None else None,
             "null_columns": dropped}
+
+
+def _export_mcap(url: str, run_id: int | None, out: str | Path | None, *, automaton: str | None,
+                 abstraction: str | None, spec_hash: str | None, all_fluents: bool, force: bool,
+                 lock_timeout: float | None) -> dict[str, Any]:
+    """``export --format mcap``: one run, to a file (:mod:`roll_cli.stages.export_mcap`)."""
+    from roll_cli.stages import export_mcap
+    from roll_cli.stages.session import output_policy
+
+    if automaton is not None or abstraction is not None or spec_hash is not None:
+        raise RollError("--format mcap exports a whole run: give --run ID without --automaton, --abstraction "
+                        "or --spec-hash")
+    if run_id is None:
+        raise RollError("--format mcap needs --run ID (roll store runs lists the runs)")
+    if out is None:
+        raise RollError("--format mcap needs --out FILE (MCAP is a binary file)")
+    policy = output_policy(force, url)
+    with _opened(url, lock_timeout=lock_timeout) as s:
+        return export_mcap.export_run(s, run_id, out, policy, all_fluents=all_fluents).to_json()
 
 
 @dataclass(slots=True)
