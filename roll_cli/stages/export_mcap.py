@@ -287,12 +287,7 @@ def _run_experiences(s: ExperienceStore, run_id: int) -> list[StoredExperience]:
     """Every activation of a run with its data, by id, whatever spec version recorded it
     (the run's version of an automaton need not be its newest, which ``experiences``
     reads by default)."""
-    out: list[StoredExperience] = []
-    for automaton in s.experience_counts(run_id):
-        for spec_hash, _n in s.spec_hashes(automaton):
-            out.extend(s.experiences(automaton, spec_hash=spec_hash, run_id=run_id, with_children=False))
-    out.sort(key=lambda e: e.id)
-    return out
+    return s.run_experiences(run_id)
 
 
 def _tasks(msgs: _Messages, tasks: list[TaskRecord], plan_file: str) -> None:

@@ -78,6 +78,16 @@ class ExperienceReads(StoreBase):
             roots = conn.execute(q).all()
             return self._build(conn, roots, with_children)
 
+    def run_experiences(self, run_id: int) -> list[StoredExperience]:
+        """Every activation of one run (by id), whatever automaton and spec version recorded
+        it, each with its own data; children are not attached (they are in the list, and
+        ``parent_id`` links them). One indexed read of the run's rows, so the cost follows
+        the run, not the store."""
+        with self._read() as conn:
+            roots = conn.execute(sa.select(experiences, specs.c.content_hash).select_from(EXP_WITH_SPEC)
+                                 .where(experiences.c.run_id == int(run_id)).order_by(experiences.c.id)).all()
+            return self._build(conn, roots, False)
+
     def experience(self, exp_id: int, limit: int | None = None) -> StoredExperience:
         """One activation with its descendants; :class:`StoreError` if there is none.
 
