@@ -265,7 +265,7 @@ def figure7(
     else:
         console.print(result.table())
         second = ", second-reading.csv" if result.second_rows else ""
-        console.print(f"wrote {escape(str(out))}/figure7.csv{second}, figure7.png, report.md")
+        console.print(f"wrote {escape(str(out))}/figure7.csv{second}, figure7.png, report.md, report.html")
     if strict and not result.passed:
         raise typer.Exit(1)
 

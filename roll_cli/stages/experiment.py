@@ -307,7 +307,8 @@ def check_figure7_outputs(seeds: Sequence[int], out: Path, *, force: bool) -> No
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out {out} is not a directory")
     policy = OutputPolicy(force)
-    check_outputs([out / "figure7.csv", out / "figure7.png", out / "report.md", out / SECOND_READING_CSV], policy,
+    check_outputs([out / "figure7.csv", out / "figure7.png", out / "report.md", out / "report.html",
+                   out / SECOND_READING_CSV], policy,
                   what="result file")
     for s in seeds:
         db = seed_store(out, s)
@@ -524,6 +525,9 @@ def figure7(seeds: Sequence[int], *, iterations: int = 30, switch_at: int = 15, 
     notes = _notes(second, robust, not_replayed, switch_at)
     with atomic_path(out / "report.md", policy, what="result file") as tmp:
         report(rows, claims, tmp, header=header, exit_note=_exit_note(claims, strict), notes=lambda: notes)
+    from roll_cli.report.figure7_html import write_figure7_html
+
+    write_figure7_html(out, policy)  # report.html beside report.md, read from the files just written
     return Figure7Result(rows=rows, claims=claims, out=out, wall_s=wall, seeds=seeds, command=command,
                          second_rows=second_rows, second=second, robustness=robust, not_replayed=not_replayed)
 
