@@ -5,7 +5,8 @@ real-time factor and overhead against bare stepping; collection overhead; dispat
 per event; store bulk writes and retrieval on SQLite and PostgreSQL; storage against
 logging everything; the peak memory of exporting and showing 1,000,000 values; the
 costs that should stay flat as a store grows, at 1x, 3x and 9x a base size (``--quick``:
-a smaller base); the Figure 7 protocol's wall time.
+a smaller base); ``roll report`` of 100 runs and 10,000 activations (floor: 10 s); the
+Figure 7 protocol's wall time.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ def main() -> None:
         export_bench,
         interpreter_bench,
         pipeline_bench,
+        report_bench,
         scaling_bench,
         sim_bench,
         store_bench,
@@ -42,6 +44,8 @@ def main() -> None:
     scaling_bench.main(["--quick"] if quick else [])
     print("\n## Campaigns (executors, PostgreSQL ingest; docs/scale.md)", flush=True)
     campaign_bench.main(["--quick"] if quick else [])
+    print("\n## Report (roll report of 100 runs, 10,000 activations)", flush=True)
+    report_bench.main(["--quick"] if quick else [])
     print(flush=True)
     pipeline_bench.main(figure7=not quick)
 
