@@ -389,12 +389,11 @@ _mount_behaviour()
 def _mount_registry_and_report() -> None:
     """``roll models`` (the model registry) and ``roll report``; their modules import the
     stages, jinja2 and plotly only inside the commands."""
-    from roll_cli.cli import report_cmd
     from roll_cli.cli.models_cmd import models_app
+    from roll_cli.cli.report_cmd import report
 
     app.add_typer(models_app, name="models")
-    if hasattr(report_cmd, "report"):
-        app.command("report")(report_cmd.report)
+    app.command("report")(report)
 
 
 _mount_registry_and_report()

@@ -73,7 +73,7 @@ def test_every_option_and_argument_has_help() -> None:
 
 CHOICES = [
     (("spec", "show", "specs/place.yaml"), "--format", ("tree", "mermaid")),
-    (("store", "export", "-a", "place"), "--format", ("csv", "jsonl", "parquet")),
+    (("store", "export", "-a", "place"), "--format", ("csv", "jsonl", "parquet", "mcap")),
     (("model", "simulate", "m.json"), "--sampler", ("empirical", "fitted")),
     (("model", "simulate", "m.json"), "--chain", ("auto", "markov", "sequences")),
     (("agenda",), "--correction", ("bh", "holm")),

@@ -343,13 +343,14 @@ PATH_PARAMS: dict[str, str] = {
     "model simulate spec": "in", "model simulate store": "store", "spec validate plan": "in", "spec validate world": "in",
     "experiment figure7 world": "in",
     "init directory": "outdir", "store campaigns store": "store",
+    "report out": "outdir", "report store": "store", "report figure7": "in",
 }
 #: Parameters that take no path (names of plans and automata, numbers, flags, text).
 NOT_PATHS = {"plan_name", "args", "seed", "gui", "record_all", "trace", "json_out", "runs", "lock_wait",
              "fit_budget", "baseline", "min_count", "alpha", "correction", "force", "fmt", "run_id", "seeds",
              "iterations", "switch_at", "jobs", "artificial", "limit", "ref", "show_all", "automaton",
              "spec_hash", "older_than", "keep_last", "models_keep", "model_name", "drop_task_trees",
-             "sampler", "chain", "sim_runs", "allow_training_runs",
+             "sampler", "chain", "sim_runs", "allow_training_runs", "all_fluents",
              "strict", "abstraction", "version", "executor", "ray_address", "resume"}
 NAME_NOT_PATH = {"agenda plan", "model plan"}  # a plan's name (model: name or file, matched, never read)
 
@@ -465,6 +466,7 @@ def _base_args(command: str, f: dict[str, Path]) -> dict[str, list[str]]:
         "model": {"--automaton": ["navigation"], "--store": [db], "--out": [str(f["root"] / "m2.json")]},
         "model simulate": {"": [str(f["model"])], "--runs": ["10"]},
         "init": {"": [str(f["root"] / "proj")]},
+        "report": {"--store": [db], "--out": [str(f["root"] / "rep")]},
     }[command]
 
 
