@@ -180,8 +180,16 @@ def show_cmd(ref: Annotated[str, typer.Argument(metavar="RUN_OR_EXPERIENCE",
             _print_experience_stream(events)
         return
     shown = store_admin.show(url, ref, limit=None if show_all else limit, lock_timeout=lock_timeout(lock_wait))
+    used = None
+    if shown.kind == "run":  # the learned models it called: version, and pinned / newest / explicit
+        from roll_cli.stages.models import run_models
+
+        used = run_models(url, shown.run.id, lock_timeout=lock_timeout(lock_wait))
     if json_out:
-        print_json(shown.to_json())
+        data = shown.to_json()
+        if shown.kind == "run":
+            data["models"] = used or []
+        print_json(data)
         return
     con = _console()
     if shown.kind == "run":
@@ -203,6 +211,11 @@ def show_cmd(ref: Annotated[str, typer.Argument(metavar="RUN_OR_EXPERIENCE",
                 t.add_row("status", _status(r.status, r.incomplete))
         for a, n in shown.experience_counts:
             t.add_row(f"experiences {escape(a)}", str(n))
+        for m in used or ():
+            who = (f"v{m['version']} ({m.get('chosen') or '?'})" if m.get("version") is not None
+                   else "the programmed fallback (no model yet)")
+            t.add_row(f"learned {escape(str(m.get('function')))}",
+                      escape(f"{m.get('model')} {who}, {m.get('calls')} call(s)"))
         con.print(t)
         if r.tasks_dropped is not None:
             con.print(f"[dim]task tree dropped {_ts(r.tasks_dropped)} UTC (roll store prune --drop-task-trees); "
@@ -285,26 +298,41 @@ def stats_cmd(store: StoreOpt = None, lock_wait: LockTimeoutOpt = None, json_out
 @user_errors
 def export_cmd(automaton: Annotated[str | None, typer.Option("--automaton", "-a", help="The automaton's path, e.g. place/grip: one row per activation.")] = None,
                abstraction: Annotated[str | None, typer.Option("--abstraction", help="Export this abstraction's feature rows instead of an automaton's experiences, e.g. navigation.")] = None,
-               fmt: Annotated[Literal["csv", "jsonl", "parquet"], typer.Option(
-                   "--format", "-f", help="csv, jsonl (one JSON object a line) or parquet (typed columns; needs pyarrow).")] = "csv",
-               out: Annotated[str | None, typer.Option("--out", "-o", help="Output file (default: stdout).")] = None,
+               run_id: Annotated[int | None, typer.Option("--run", min=1, help="With --format mcap: the run to export (roll store runs lists them).")] = None,
+               fmt: Annotated[Literal["csv", "jsonl", "parquet", "mcap"], typer.Option(
+                   "--format", "-f", help="csv, jsonl (one JSON object a line), parquet (typed columns; needs pyarrow) or mcap (one --run, for Foxglove; needs --out).")] = "csv",
+               out: Annotated[str | None, typer.Option("--out", "-o", help="Output file (default: stdout; mcap and parquet need one).")] = None,
                spec_hash: Annotated[str | None, typer.Option("--spec-hash", help="Spec version (default: the newest); with --abstraction, the abstraction's version (a prefix is enough).")] = None,
+               all_fluents: Annotated[bool, typer.Option("--all-fluents", help="With --format mcap: also every fluent at every tick, for a run recorded with roll run --record-all.")] = False,
                force: ForceOpt = False, store: StoreOpt = None, lock_wait: LockTimeoutOpt = None,
                json_out: JsonOpt = False) -> None:
     """Export one row per activation of an automaton (columns datum@event), or the feature
     rows of an abstraction. Parquet columns are typed: numbers, booleans, text, poses as
-    structs (x, y, z, yaw), timestamps; a datum null in every row is left out. With --out
-    and --json, the summary (file, rows, columns) is printed as JSON."""
+    structs (x, y, z, yaw), timestamps; a datum null in every row is left out. With
+    --format mcap --run ID, one run for Foxglove: robot pose, task log, activations and
+    data on JSON channels in simulated time (docs/mcap.md). With --out and --json, the
+    summary is printed as JSON."""
     import sys
 
     from roll_cli.stages import store_admin
 
     if json_out and out is None:
         raise SpecError("--json summarises an export to a file: give --out (without it the rows go to stdout)")
-    if (automaton is None) == (abstraction is None):
-        raise SpecError("give one of --automaton/-a AUTOMATON and --abstraction NAME")
+    if fmt != "mcap" and (automaton is None) == (abstraction is None):
+        raise SpecError("give one of --automaton/-a AUTOMATON and --abstraction NAME (or --format mcap --run ID)")
     res = store_admin.export(store_url(store), automaton, fmt, out, spec_hash=spec_hash, stdout=sys.stdout,
-                             force=force, lock_timeout=lock_timeout(lock_wait), abstraction=abstraction)
+                             force=force, lock_timeout=lock_timeout(lock_wait), abstraction=abstraction,
+                             run_id=run_id, all_fluents=all_fluents)
+    if fmt == "mcap":
+        if json_out:
+            print_json(res)
+            return
+        from rich.console import Console
+
+        Console(stderr=True, highlight=False).print(
+            f"wrote run {res['run']}: {res['messages']} messages on {len(res['channels'])} channels "
+            f"(pose from {res['pose_source'] or 'nothing: no trace'}) to {escape(res['out'])}")
+        return
     if json_out:
         print_json({"out": res["out"], "rows": res["rows"], "columns": list(res["columns"]),
                     "null_columns": res["null_columns"]})

@@ -185,6 +185,10 @@ class RunSummary:
     failure_class: str | None = None
     failure_message: str | None = None
     listener_errors: tuple[str, ...] = ()
+    #: The learned models the run's plans called: one mapping per function, model
+    #: version and how it was chosen (``function``, ``model``, ``version``, ``chosen``:
+    #: pinned, newest, explicit or fallback, ``calls``); stored as ``runs.models``.
+    models: tuple[Mapping[str, Any], ...] = ()
 
 
 @dataclass(frozen=True, slots=True)

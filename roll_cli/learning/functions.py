@@ -11,6 +11,15 @@ The warm call is O(1) in the number of stored versions: a source with a
 call, and only when it changed for the newest version number; only a new version's blob
 is read and deserialized (once; the model is cached per version). A source without a
 token (any other :class:`ModelSource`) is asked for the newest version on every call.
+Which version: a learned function has a *selector* (:data:`Selector`, from the ``@``
+alias of the spec reference that made it, see docs/models.md): ``None`` (a plain
+reference) uses the pinned version when the problem has a pin and the newest
+otherwise; ``"pinned"`` only the pinned one; ``"newest"`` the newest, pin or not; a
+number that version. A pin is asked of a :class:`PinnedModelSource` (the store's); a
+pinned or explicit version trained from other learner code (another code hash) is
+refused, as the newest is never taken from another code hash. Each call is counted
+with its version and how that version was chosen (:func:`models_used`).
+
 Decision trees predict one sample through their public ``check_input=False`` path on
 the same float32 input their checked path would build (:func:`_fast_predictor`), so the
 call costs little more than the tree's own walk; the answers are identical.
@@ -63,9 +72,105 @@ class ChangeTokenSource(ModelSource, Protocol):
         ...
 
 
+@runtime_checkable
+class PinnedModelSource(ModelSource, Protocol):
+    """A :class:`ModelSource` that knows the registry's pins and each version's code hash."""
+
+    def pinned_version(self, name: str) -> int | None:
+        """The pinned version of problem ``name``, ``None`` if it has no pin. Asked only
+        when the change token moved (or on every call, without a token)."""
+        ...
+
+    def version_code_hash(self, name: str, version: int) -> str | None:
+        """The code hash version ``version`` of ``name`` was trained with (``""`` for a
+        version stored without one); ``None``: there is no such version."""
+        ...
+
+
+#: Which model version a learned function uses: ``None`` (plain: the pinned version if
+#: the problem has a pin, else the newest), ``"pinned"``, ``"newest"``, or a version number.
+Selector = int | str | None
+#: How the version that answered a call was chosen.
+PINNED, NEWEST, EXPLICIT, FALLBACK = "pinned", "newest", "explicit", "fallback"
+
+
+def parse_selector(alias: str | None, *, what: str = "model alias") -> Selector:
+    """The :data:`Selector` of an ``@`` alias's text (``pinned``, ``newest`` or a
+    version number >= 1); ``None`` for no alias.
+
+    Raises:
+        SpecError: anything else.
+    """
+    if alias is None:
+        return None
+    if alias in (PINNED, NEWEST):
+        return alias
+    if alias.isascii() and alias.isdigit() and int(alias) >= 1:
+        return int(alias)
+    raise SpecError(f"{what} @{alias[:40]!r}: expected @pinned, @newest or @N (a model version >= 1)")
+
+
+def selector_text(selector: Selector) -> str:
+    """``@pinned``, ``@newest``, ``@3``, or ``""`` for the plain reference."""
+    return "" if selector is None else f"@{selector}"
+
+
 #: A learned function's answer to "which model?": (version, estimator, fast predictor
-#: or ``None``), or ``None`` for "no model: use the fallback".
-_Found = tuple[int, Any, Any] | None
+#: or ``None``, the calls counter's key (version, how chosen)), or ``None`` for "no
+#: model: use the fallback".
+_Found = tuple[int, Any, Any, tuple[int, str]] | None
+_FALLBACK_KEY: tuple[int | None, str] = (None, FALLBACK)
+
+
+def resolve_version(problem: LearningProblem, source: ModelSource, selector: Selector = None,
+                    code_hashes: dict[int, str] | None = None) -> tuple[int, str] | None:
+    """The model version ``selector`` picks for ``problem`` from ``source``, with how it
+    was chosen (:data:`PINNED`, :data:`NEWEST`, :data:`EXPLICIT`); ``None``: no model
+    yet (only for a plain or ``newest`` selector: the fallback answers). ``code_hashes``
+    caches the code hash of versions already looked up (a stored version never changes).
+
+    Raises:
+        NoModelError: ``@pinned`` without a pin; ``@N`` of a version that does not
+            exist; a pinned or explicit version trained with another code hash; a pin
+            or a version asked of a source that knows no pins.
+        RollError: the source failed (e.g. the store is unreachable).
+    """
+    p = problem
+    pins = source if isinstance(source, PinnedModelSource) else None
+    if selector == NEWEST or (selector is None and pins is None):
+        v = source.latest_version(p.name, p.code_hash)
+        return None if v is None else (v, NEWEST)
+    if pins is None:
+        raise NoModelError(f"{p.function}(): {p.name}{selector_text(selector)} needs a model registry "
+                           "(a store) to pick a version from")
+    if isinstance(selector, int):
+        return _checked(p, pins, selector, EXPLICIT, code_hashes), EXPLICIT
+    pin = pins.pinned_version(p.name)
+    if pin is None:
+        if selector == PINNED:
+            raise NoModelError(f"{p.function}(): learning problem {p.name!r} has no pinned version "
+                               f"({p.name}@pinned); pin one with roll models pin {p.name} VERSION")
+        v = source.latest_version(p.name, p.code_hash)
+        return None if v is None else (v, NEWEST)
+    return _checked(p, pins, pin, PINNED, code_hashes), PINNED
+
+
+def _checked(p: LearningProblem, pins: PinnedModelSource, version: int, how: str,
+             known: dict[int, str] | None) -> int:
+    code = None if known is None else known.get(version)
+    if code is None:
+        code = pins.version_code_hash(p.name, version)
+        if code is not None and known is not None:
+            known[version] = code
+    if code is None:
+        raise NoModelError(f"{p.function}(): learning problem {p.name!r} has no model version {version}"
+                           + (" (it is pinned: roll models unpin or pin another)" if how == PINNED else ""))
+    if code != p.code_hash:
+        raise NoModelError(f"{p.function}(): model {p.name!r} v{version} ({how}) was trained from another "
+                           f"version of its learning spec or abstraction (code hash {code[:12] or 'none'}, this "
+                           f"spec's {p.code_hash[:12]}): it is not used; pin a version trained from this spec "
+                           "or retrain with roll learn")
+    return version
 #: The token a function has not seen yet (no source returns it: tokens are ints).
 _UNSEEN: object = object()
 
@@ -77,12 +182,15 @@ class LearnedFunction:
         problem: The learning problem.
         source: Where models come from.
         fallback: The programmed default, used while no model exists.
+        selector: Which version (:data:`Selector`; ``None``: pinned, else newest).
     """
 
-    def __init__(self, problem: LearningProblem, source: ModelSource, fallback: Function | None = None) -> None:
+    def __init__(self, problem: LearningProblem, source: ModelSource, fallback: Function | None = None,
+                 selector: Selector = None) -> None:
         self.problem = problem
         self.source = source
         self.fallback = fallback
+        self.selector = selector
         self._expected = resolve_learner(problem.spec.learner, file=problem.spec.file)
         self._cache: dict[int, Any] = {}
         #: Versions whose blob was refused, with the reason: a stored version never
@@ -90,18 +198,30 @@ class LearnedFunction:
         self._refused: dict[int, str] = {}
         #: The model version used by the last call (``None``: the fallback was used).
         self.last_version: int | None = None
-        #: Calls answered so far, by model version (``None``: by the fallback); one dict
-        #: update per call (see :func:`learned_calls`).
-        self.calls: dict[int | None, int] = {}
+        #: Calls answered so far, by (model version, how it was chosen); ``(None,
+        #: "fallback")``: by the fallback. One dict update per call (see
+        #: :func:`learned_calls`, :func:`models_used`).
+        self.chosen_calls: dict[tuple[int | None, str], int] = {}
         #: The source's change token (``None``: it has none) and the answer found at the
         #: token last seen: while the token stays, the answer stays.
         self._token = source.change_token if isinstance(source, ChangeTokenSource) else None
         self._seen: object = _UNSEEN
         self._found: _Found = None
         self._fast: dict[int, Any] = {}
+        #: The code hash of each version looked up (pinned or explicit): asked once.
+        self._code_hashes: dict[int, str] = {}
+
+    @property
+    def calls(self) -> dict[int | None, int]:
+        """Calls answered so far, by model version (``None``: by the fallback)."""
+        out: dict[int | None, int] = {}
+        for (version, _how), n in self.chosen_calls.items():
+            out[version] = out.get(version, 0) + n
+        return out
 
     def model(self) -> tuple[int, Any] | None:
-        """The newest model as (version, estimator), or ``None`` if there is none.
+        """The model the selector picks (pinned, else newest, by default) as (version,
+        estimator), or ``None`` if there is none.
 
         Raises:
             NoModelError: the stored model is refused (not skops, untrusted types).
@@ -129,11 +249,14 @@ class LearnedFunction:
     def _lookup(self) -> _Found:
         p = self.problem
         try:
-            version = self.source.latest_version(p.name, p.code_hash)
+            got = resolve_version(p, self.source, self.selector, self._code_hashes)
+        except NoModelError:
+            raise
         except RollError as exc:  # e.g. the store became unreachable
             raise NoModelError(f"{p.function}(): cannot read models of {p.name!r}: {exc}") from None
-        if version is None:
+        if got is None:
             return None
+        version, how = got
         est = self._cache.get(version)
         if est is None:
             why = self._refused.get(version)
@@ -148,15 +271,15 @@ class LearnedFunction:
             if why is not None:
                 raise NoModelError(f"{p.function}(): model version {version} of {p.name!r} is refused: "
                                    f"{why}") from None
-            self._cache.clear()  # only the newest version is ever used again
+            self._cache.clear()  # one version at a time (a pin change loads the other again)
             self._cache[version] = est
             self._fast = {version: _fast_predictor(p, est)}
-        return version, est, self._fast.get(version)
+        return version, est, self._fast.get(version), (version, how)
 
     def __call__(self, ctx: Any, *args: Any) -> Any:
         p = self.problem
         found = self._current()
-        calls = self.calls
+        calls = self.chosen_calls
         if found is None:
             self.last_version = None
             fb = self.fallback
@@ -165,11 +288,11 @@ class LearnedFunction:
                            if p.spec.fallback else " and it has no fallback")
                 raise NoModelError(f"{p.function}(): no model of learning problem {p.name!r} has been trained "
                                    f"yet{unbound}; run roll learn")
-            calls[None] = calls.get(None, 0) + 1
+            calls[_FALLBACK_KEY] = calls.get(_FALLBACK_KEY, 0) + 1
             return fb.fn(ctx, *args) if fb.needs_ctx else fb.fn(*args)
-        version, est, fast = found
+        version, est, fast, key = found
         self.last_version = version
-        calls[version] = calls.get(version, 0) + 1
+        calls[key] = calls.get(key, 0) + 1
         feats = p.conversion.features(dict(zip(p.spec.params, args, strict=True)))
         try:
             x = [feature_vector(feats, p.spec.features)]
@@ -235,13 +358,14 @@ def _output(p: LearningProblem, est: Any, X: list[list[float]]) -> list[Any]:
     return [v.item() if hasattr(v, "item") else v for v in est.predict(Xa)]
 
 
-def learned_function(problem: LearningProblem, source: ModelSource, fallback: Function | None = None) -> Function:
+def learned_function(problem: LearningProblem, source: ModelSource, fallback: Function | None = None,
+                     selector: Selector = None) -> Function:
     """The expression-language :class:`Function` of one learning problem."""
     n = len(problem.spec.params)
-    impl = LearnedFunction(problem, source, fallback)
+    impl = LearnedFunction(problem, source, fallback, selector)
     return Function(fn=impl, min_args=n, max_args=n, needs_ctx=True,
                     doc=f"learned: {problem.spec.function}({', '.join(problem.spec.params)}) "
-                        f"[{problem.name}]")
+                        f"[{problem.name}{selector_text(selector)}]")
 
 
 def learned_calls(functions: Mapping[str, Function]) -> dict[tuple[str, str, int | None], int]:
@@ -254,6 +378,34 @@ def learned_calls(functions: Mapping[str, Function]) -> dict[tuple[str, str, int
         if isinstance(impl, LearnedFunction):
             for version, n in impl.calls.items():
                 out[(name, impl.problem.name, version)] = n
+    return out
+
+
+def learned_choices(functions: Mapping[str, Function]) -> dict[tuple[str, str, int | None, str], int]:
+    """:func:`learned_calls` with how each version was chosen: by (function name,
+    learning problem, model version, ``pinned``/``newest``/``explicit``/``fallback``)."""
+    out: dict[tuple[str, str, int | None, str], int] = {}
+    for name, f in functions.items():
+        impl = f.fn
+        if isinstance(impl, LearnedFunction):
+            for (version, how), n in impl.chosen_calls.items():
+                out[(name, impl.problem.name, version, how)] = n
+    return out
+
+
+def models_used(before: Mapping[tuple[str, str, int | None, str], int],
+                functions: Mapping[str, Function]) -> list[dict[str, Any]]:
+    """The learned models called since ``before`` (a :func:`learned_choices` taken
+    then), as plain data for the run's record (``runs.models``): one entry per function,
+    version and how it was chosen, with the number of calls, sorted; the fallback's
+    calls have ``version`` ``None`` and ``chosen`` ``"fallback"``."""
+    out: list[dict[str, Any]] = []
+    for key, n in learned_choices(functions).items():
+        calls = n - before.get(key, 0)
+        if calls:
+            fn, model, version, how = key
+            out.append({"function": fn, "model": model, "version": version, "chosen": how, "calls": calls})
+    out.sort(key=lambda m: (m["function"], m["version"] is None, m["version"] or 0, m["chosen"]))
     return out
 
 
@@ -296,7 +448,8 @@ def compile_fallback(problem: LearningProblem, fallbacks: Mapping[str, Function]
 
 
 def learned_functions(problems: Sequence[LearningProblem], model_source: ModelSource,
-                      fallbacks: Mapping[str, Function] | None) -> dict[str, Function]:
+                      fallbacks: Mapping[str, Function] | None,
+                      selectors: Sequence[Selector] | None = None) -> dict[str, Function]:
     """The learned functions of several problems, by function name.
 
     Args:
@@ -305,19 +458,22 @@ def learned_functions(problems: Sequence[LearningProblem], model_source: ModelSo
         fallbacks: Programmed functions by name (e.g. the world's functions) that the
             problems' ``fallback:`` expressions may call. ``None``: bind them later with
             :func:`bind_fallbacks` (until then a call without a model fails ``no-model``).
+        selectors: Which version each problem's function uses (:data:`Selector`), in
+            the order of ``problems``; ``None``: every one plain (pinned, else newest).
 
     Raises:
         SpecError: a bad fallback (see :func:`compile_fallback`), or two problems
             providing the same function.
     """
     out: dict[str, Function] = {}
-    for p in problems:
+    chosen = list(selectors) if selectors is not None else [None] * len(problems)
+    for p, selector in zip(problems, chosen, strict=True):
         s = p.spec
         if s.function in out:
             raise SpecError(f"two learning problems provide function {s.function!r}", file=s.file,
                             line=s.line("function"))
         fb = compile_fallback(p, fallbacks) if fallbacks is not None else None
-        out[s.function] = learned_function(p, model_source, fb)
+        out[s.function] = learned_function(p, model_source, fb, selector)
     return out
 
 

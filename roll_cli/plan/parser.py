@@ -82,6 +82,24 @@ class _Files:
     plans: dict[str, _RawPlan]
     main_plans: list[str]
     learned: list[Path]
+    #: The ``@`` alias of each of ``learned`` (``pinned``, ``newest``, ``3``; ``None``: none).
+    aliases: list[str | None]
+
+
+#: The ``@`` model aliases (docs/models.md): the stages give them their meaning.
+_MODEL_ALIAS = re.compile(r"pinned|newest|[1-9][0-9]*")
+
+
+def split_model_alias(ref: str) -> tuple[str, str | None]:
+    """A reference to a learning problem without its ``@`` model alias, and the alias's
+    text (``spec.yaml@3`` -> ``("spec.yaml", "3")``; ``None`` when there is none). The
+    alias is what follows the last ``@`` when that holds no ``/``, ``\\`` or ``.``, so a
+    file named ``a@b.yaml`` stays a file; the stages check the alias's value
+    (``pinned``, ``newest`` or a version number, docs/models.md)."""
+    head, at, tail = ref.rpartition("@")
+    if not at or not head or any(c in tail for c in "/\\."):
+        return ref, None
+    return head, tail
 
 
 def _load_files(main: Path, scope: Scope) -> _Files:
@@ -97,6 +115,7 @@ def _load_files(main: Path, scope: Scope) -> _Files:
     plans: dict[str, _RawPlan] = {}
     main_plans: list[str] = []
     learned: list[Path] = []
+    aliases: list[str | None] = []
     done: set[Path] = set()
 
     def visit(path: Path, stack: tuple[Path, ...], via: tuple[str, int | None] | None) -> None:
@@ -135,10 +154,18 @@ def _load_files(main: Path, scope: Scope) -> _Files:
         declared: LineList = doc.get("learned", LineList())
         for i, rel in enumerate(declared):
             line = declared.lines[i] if i < len(declared.lines) else None
-            spec = reference(rel, scope, relative_to=path.parent, what="learned: learning spec", file=file,
+            ref, alias = split_model_alias(str(rel))
+            if alias is not None and not _MODEL_ALIAS.fullmatch(alias):
+                raise _err(f"learned: model alias @{alias[:40]!r}: expected @pinned, @newest or @N "
+                           "(a model version >= 1)", file, line)
+            spec = reference(ref, scope, relative_to=path.parent, what="learned: learning spec", file=file,
                              line=line)
             if spec not in learned:
                 learned.append(spec)
+                aliases.append(alias)
+            elif aliases[learned.index(spec)] != alias:
+                raise _err(f"learned: learning spec {ref!r} is declared with two model aliases "
+                           f"(@{aliases[learned.index(spec)] or ''} and @{alias or ''})", file, line)
         imports: LineList = doc.get("imports", LineList())
         for i, rel in enumerate(imports):
             line = imports.lines[i] if i < len(imports.lines) else None
@@ -146,7 +173,7 @@ def _load_files(main: Path, scope: Scope) -> _Files:
             visit(target, (*stack, path), (file, line))
 
     visit(real_path(main), (), None)
-    return _Files(order, plans, main_plans, learned)
+    return _Files(order, plans, main_plans, learned, aliases)
 
 
 def declared_learning_specs(path: str | Path, *, scope: Scope | None = None) -> tuple[Path, ...]:
@@ -162,6 +189,13 @@ def declared_learning_specs(path: str | Path, *, scope: Scope | None = None) -> 
             that is missing, not a ``.yaml`` file or outside the allowed directories.
     """
     return tuple(_load_files(Path(path), scope if scope is not None else scope_of(path)).learned)
+
+
+def declared_learned(path: str | Path, *, scope: Scope | None = None) -> tuple[tuple[Path, str | None], ...]:
+    """:func:`declared_learning_specs` with each one's ``@`` model alias text
+    (``learned: [../specs/learn/navigation_time.yaml@pinned]``; ``None``: none)."""
+    files = _load_files(Path(path), scope if scope is not None else scope_of(path))
+    return tuple(zip(files.learned, files.aliases, strict=True))
 
 
 def _normalize(node: Any) -> None:

@@ -128,7 +128,7 @@ def _chunk(store: ExperienceStore, part: Sequence[RunRow]) -> list[RunData]:
     t = tasks.c
     e = experiences.c
     d = data_values.c
-    with store._read() as conn:  # the store's read transaction (one snapshot, its error messages)
+    with store.reading() as conn:  # the store's read transaction (one snapshot, its error messages)
         q = (sa.select(t.run_id, t.task_id, t.parent_id, t.path, t.kind, t.name, t.label, t.status,
                        t.failure_class, t.failure_message, t.t_begin, t.t_end)
              .where(t.run_id.in_(ids)).order_by(t.run_id, t.task_id))
@@ -193,7 +193,7 @@ def automaton_summaries(store: ExperienceStore) -> list[AutomatonSummary]:
     q = (sa.select(e.automaton, sa.func.count(), sa.func.count(sa.distinct(e.run_id)), ok, bad,
                    sa.func.avg(e.duration), sa.func.min(e.id), sa.func.max(e.id))
          .group_by(e.automaton).order_by(e.automaton))
-    with store._read() as conn:
+    with store.reading() as conn:
         rows = conn.execute(q).all()
     return [AutomatonSummary(a, int(n), int(nr), int(s or 0), int(f or 0), int(n) - int(s or 0) - int(f or 0),
                              None if m is None else float(m), int(lo), int(hi))
@@ -209,7 +209,7 @@ def durations(store: ExperienceStore, automaton: str, limit: int) -> tuple[list[
     e = experiences.c
     q = (sa.select(e.duration, e.outcome).where(e.automaton == automaton, e.duration.is_not(None))
          .order_by(e.id.desc()).limit(int(limit)))
-    with store._read() as conn:
+    with store.reading() as conn:
         rows = conn.execute(q).all()
     return [float(r[0]) for r in rows], [str(r[1]) for r in rows]
 
@@ -222,7 +222,7 @@ def activations_per_run(store: ExperienceStore) -> dict[int, dict[str, int]]:
 
     e = experiences.c
     out: dict[int, dict[str, int]] = {}
-    with store._read() as conn:
+    with store.reading() as conn:
         for rid, a, n in conn.execute(sa.select(e.run_id, e.automaton, sa.func.count())
                                       .group_by(e.run_id, e.automaton)):
             out.setdefault(int(rid), {})[a] = int(n)
@@ -245,7 +245,7 @@ def flat_table(store: ExperienceStore, automaton: str, spec_hash: str, limit: in
     from roll_cli.store.schema import data_values, experiences, specs
 
     e, d = experiences.c, data_values.c
-    with store._read() as conn:
+    with store.reading() as conn:
         spec_ids = [int(i) for i in conn.execute(sa.select(specs.c.id).where(specs.c.content_hash == spec_hash))
                     .scalars()]
         where = [e.automaton == automaton, e.spec_id.in_(spec_ids)]

@@ -282,12 +282,18 @@ def _load_models(store: ExperienceStore, models: Sequence[str]) -> list[_Scored]
     Raises:
         SpecError, LearningError: an unknown spec, a stale shipped name, no model.
     """
+    from roll_cli.learning.functions import parse_selector
+    from roll_cli.plan.parser import split_model_alias
     from roll_cli.stages.learn import model_for, problem_on_store
 
-    problems = [problem_on_store(store, _resolve_model(m)) for m in models]
-    for m, (p, _a) in zip(models, problems, strict=True):
-        _check_shipped_is_newest(store, m, p)
-    return [_Scored(p, a, *model_for(store, p)) for p, a in problems]
+    refs = [split_model_alias(m) for m in models]  # NAME@3, FILE@pinned (docs/models.md)
+    selectors = [parse_selector(alias, what=f"--model {ref}: model alias") for ref, alias in refs]
+    problems = [problem_on_store(store, _resolve_model(ref)) for ref, _alias in refs]
+    for (ref, alias), (p, _a) in zip(refs, problems, strict=True):
+        if alias is None or alias == "newest":
+            _check_shipped_is_newest(store, ref, p)
+    return [_Scored(p, a, *model_for(store, p, selector=sel))
+            for (p, a), sel in zip(problems, selectors, strict=True)]
 
 
 def _source(scored: Sequence[_Scored]) -> _Source:

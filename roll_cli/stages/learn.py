@@ -33,6 +33,7 @@ from roll_cli.stages.abstract import (
 )
 
 if TYPE_CHECKING:
+    from roll_cli.learning.functions import Selector
     from roll_cli.store import ExperienceStore
 
 
@@ -165,10 +166,12 @@ def learn(spec: str | Path, store_url: str, *, lock_timeout: float | None = None
 
 
 class StoreModelSource:
-    """A :class:`roll_cli.learning.ChangeTokenSource` on an open store: the newest model
+    """A :class:`roll_cli.learning.ChangeTokenSource` and
+    :class:`roll_cli.learning.PinnedModelSource` on an open store: the newest model
     version whose code hash is the problem's (models whose inputs mean something else are
-    never used), and the store's change token, so that a warm learned-function call asks
-    the store for that number alone while nothing changed."""
+    never used), the registry's pins, and the store's change token (which moves on a pin
+    or an unpin too), so that a warm learned-function call asks the store for that number
+    alone while nothing changed."""
 
     def __init__(self, store: ExperienceStore) -> None:
         self.store = store
@@ -182,6 +185,14 @@ class StoreModelSource:
         indexed query for the number alone: no blob, no metadata."""
         return self.store.latest_model_version(name, code_hash)
 
+    def pinned_version(self, name: str) -> int | None:
+        """The pinned version of ``name`` (``roll models pin``), ``None`` if none."""
+        return self.store.pinned_version(name)
+
+    def version_code_hash(self, name: str, version: int) -> str | None:
+        """The code hash of one version (``""``: stored without one); ``None``: no such version."""
+        return self.store.model_code_hash(name, version)
+
     def blob(self, name: str, version: int) -> bytes:
         """The skops bytes of one version (the learned function caches the model it loads)."""
         return bytes(self.store.model(name, version).blob)
@@ -189,50 +200,106 @@ class StoreModelSource:
 
 def learned_functions_on_store(store: ExperienceStore, learned_specs: Sequence[str | Path],
                                fallbacks: Mapping[str, Function] | None = None) -> dict[str, Function]:
-    """The learned functions of learning specs, served from ``store``'s newest models.
+    """The learned functions of learning specs, served from ``store``: each from its
+    pinned version if it has one, else the newest -- or as a spec's ``@`` alias says
+    (``FILE@pinned``, ``FILE@newest``, ``FILE@3``; docs/models.md).
 
     Args:
         store: An open store; it must stay open while the functions are used.
-        learned_specs: Learning spec files.
+        learned_specs: Learning spec files, each with an optional ``@`` alias.
         fallbacks: Functions the specs' ``fallback:`` expressions may call (the world's
             functions). ``None``: bind them later with
             :func:`roll_cli.learning.bind_fallbacks` once the world is open.
 
     Raises:
-        SpecError: bad specs or fallbacks.
+        SpecError: bad specs, aliases or fallbacks; ``@pinned`` of a problem with no pin,
+            ``@N`` of a version that does not exist or was trained from another version
+            of the spec (checked now, before any run).
     """
-    problems = [problem_on_store(store, s)[0] for s in learned_specs]
-    return learned_functions(problems, StoreModelSource(store), fallbacks)
+    from roll_cli.plan.parser import split_model_alias
+
+    refs: list[tuple[Path, str | None]] = []
+    for f in learned_specs:
+        ref, alias = split_model_alias(str(f))
+        refs.append((Path(ref), alias))
+    return learned_functions_from_refs(store, refs, fallbacks)
+
+
+def learned_functions_from_refs(store: ExperienceStore, refs: Sequence[tuple[Path, str | None]],
+                                fallbacks: Mapping[str, Function] | None = None) -> dict[str, Function]:
+    """:func:`learned_functions_on_store` of (spec file, alias text) pairs
+    (:func:`roll_cli.stages.session.learning_refs_for`)."""
+    from roll_cli.learning.functions import parse_selector
+
+    problems = []
+    selectors = []
+    for f, alias in refs:
+        problem = problem_on_store(store, f)[0]
+        selector = parse_selector(alias, what=f"learning spec {f}: model alias")
+        check_selector(store, problem, selector)
+        problems.append(problem)
+        selectors.append(selector)
+    return learned_functions(problems, StoreModelSource(store), fallbacks, selectors)
+
+
+def check_selector(store: ExperienceStore, problem: LearningProblem, selector: Selector) -> None:
+    """Refuse, before any run, a ``@pinned`` of a problem without a pin, and a pinned
+    (by ``@pinned`` or by a plain reference) or explicit version that does not exist or
+    has another code hash. ``@newest`` and a plain reference without a pin are always
+    accepted: before any model, the fallback answers.
+
+    Raises:
+        SpecError: naming the problem, with the spec file.
+    """
+    from roll_cli.learning.functions import NoModelError, resolve_version
+
+    if selector == "newest":
+        return
+    try:
+        resolve_version(problem, StoreModelSource(store), selector)
+    except NoModelError as exc:
+        raise SpecError(exc.message, file=problem.spec.file) from None
 
 
 def learned_functions_for(store: ExperienceStore, learned_specs: Sequence[str | Path],
                           plan_file: str | Path | None = None) -> dict[str, Function]:
     """The learned functions of the given learning specs and of those ``plan_file``
-    declares under ``learned:`` (:func:`roll_cli.stages.session.learning_specs_for`),
-    reading models from ``store``.
+    declares under ``learned:`` (:func:`roll_cli.stages.session.learning_refs_for`, with
+    their ``@`` aliases), reading models from ``store``.
 
     It lives here, beside :func:`learned_functions_on_store`, not in
     :mod:`~roll_cli.stages.session`: the session module imports no stage, so the stage
     modules stay acyclic (an import-linter contract)."""
-    from roll_cli.stages.session import learning_specs_for
+    from roll_cli.stages.session import learning_refs_for
 
-    specs = learning_specs_for(plan_file, learned_specs)
-    if not specs:
+    refs = learning_refs_for(plan_file, learned_specs)
+    if not refs:
         return {}
-    return learned_functions_on_store(store, specs)
+    return learned_functions_from_refs(store, refs)
 
 
-def model_for(store: ExperienceStore, problem: LearningProblem, version: int | None = None) -> tuple[int, Any]:
-    """A stored model of a problem, deserialized with the trusted-type check: the newest
-    for the problem's version, or a given version.
+def model_for(store: ExperienceStore, problem: LearningProblem, version: int | None = None, *,
+              selector: Selector = None) -> tuple[int, Any]:
+    """A stored model of a problem, deserialized with the trusted-type check: a given
+    version, or the one ``selector`` picks (plain: the pinned version if the problem
+    has a pin, else the newest for the problem's version; see
+    :func:`roll_cli.learning.functions.resolve_version`).
 
     Raises:
-        LearningError: there is no such model; ModelRefused: the blob is refused.
+        LearningError: there is no such model (or the alias cannot be served: no pin,
+            another code hash); ModelRefused: the blob is refused.
     """
     from roll_cli.core.errors import LearningError
+    from roll_cli.learning.functions import NoModelError, resolve_version
 
     src = StoreModelSource(store)
-    v = version if version is not None else src.latest_version(problem.name, problem.code_hash)
+    v = version
+    if v is None:
+        try:
+            got = resolve_version(problem, src, selector)
+        except NoModelError as exc:
+            raise LearningError(exc.message, file=problem.spec.file) from None
+        v = None if got is None else got[0]
     if v is None:
         raise LearningError(f"no model of learning problem {problem.name!r} for its current version; run roll learn",
                             file=problem.spec.file)

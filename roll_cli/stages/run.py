@@ -257,7 +257,7 @@ def execute_each(session: Session, sink: ExperienceSink, plan_name: str | None, 
     Each run's :class:`~roll_cli.core.records.RunInfo` is built once: the sink stores it
     and the listeners see it.
     """
-    from roll_cli.learning.functions import learned_calls
+    from roll_cli.learning.functions import learned_calls, learned_choices, models_used
     from roll_cli.plan import Interpreter
 
     plan = plan_name or session.library.default_plan
@@ -276,8 +276,12 @@ def execute_each(session: Session, sink: ExperienceSink, plan_name: str | None, 
         info = interp.run_info(plan, args, seed, plan_file=session.plan_file, command=command)
         run_id = sink.begin(info, datetime.now(UTC))
         calls_before = learned_calls(session.functions)
+        choices_before = learned_choices(session.functions)
         summary = interp.run(plan, args, seed=seed, info=info)
         calls = _calls_since(calls_before, learned_calls(session.functions))
+        used = models_used(choices_before, session.functions)
+        if used:  # stored with the run (runs.models): which versions answered, and why them
+            summary = replace(summary, models=tuple(used))
         experiences = tuple(automata.experiences()) if automata is not None else ()
         stored = merge_keys([experiences if store_experiences else (), *(r.experiences() for r in recorders)])
         errors = tuple(line for r in recording for line in r.error_lines())

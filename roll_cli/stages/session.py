@@ -99,31 +99,49 @@ def learning_specs_for(plan_file: str | Path | None, learned_specs: Sequence[str
     ``--learned``, then those the plan files declare under ``learned:``
     (:func:`roll_cli.plan.declared_learning_specs`) -- except a declared one that is a
     given file, or provides the same function as one (``--learned`` overrides the plan's
-    choice, e.g. the natural model instead of the plan's navigation-time model).
+    choice, e.g. the natural model instead of the plan's navigation-time model). Their
+    ``@`` model aliases are dropped (:func:`learning_refs_for` keeps them).
 
     Raises:
         SpecError: a bad plan file or learning spec (missing, malformed, outside the
             allowed directories).
     """
-    given = [Path(f) for f in learned_specs]
+    return [f for f, _alias in learning_refs_for(plan_file, learned_specs)]
+
+
+def learning_refs_for(plan_file: str | Path | None,
+                      learned_specs: Sequence[str | Path] = ()) -> list[tuple[Path, str | None]]:
+    """:func:`learning_specs_for` with each spec's ``@`` model alias text (``FILE@pinned``,
+    ``FILE@3`` given with ``--learned`` or under ``learned:``; ``None``: a plain reference,
+    the pinned version if there is one, else the newest; see docs/models.md).
+
+    Raises:
+        SpecError: as :func:`learning_specs_for`.
+    """
+    from roll_cli.plan.parser import split_model_alias
+
+    given: list[tuple[Path, str | None]] = []
+    for f in learned_specs:
+        ref, alias = split_model_alias(str(f))
+        given.append((Path(ref), alias))
     if plan_file is None:
         return given
-    from roll_cli.plan import declared_learning_specs
+    from roll_cli.plan.parser import declared_learned
     from roll_cli.spec.files import real_path, regular_file
 
     regular_file(plan_file, what="plan file")
-    declared = declared_learning_specs(plan_file)
+    declared = declared_learned(plan_file)
     if not declared:
         return given
     from roll_cli.learning import load_learning_spec
 
-    given_files = {real_path(f) for f in given}
-    given_functions = {load_learning_spec(f).function for f in given}
+    given_files = {real_path(f) for f, _a in given}
+    given_functions = {load_learning_spec(f).function for f, _a in given}
     out = list(given)
-    for f in declared:
+    for f, alias in declared:
         if real_path(f) in given_files or load_learning_spec(f).function in given_functions:
             continue
-        out.append(f)
+        out.append((f, alias))
     return out
 
 

@@ -17,6 +17,7 @@ from roll_cli.store.schema import (
     data_values,
     evaluations,
     experiences,
+    model_pins,
     models,
     runs,
     specs,
@@ -103,10 +104,11 @@ class AdminPart(StoreBase):
 
     @staticmethod
     def _pinned_models(conn: sa.Connection) -> set[tuple[str, int]]:
-        """The (name, version) pairs a user pinned: none yet. A later ``models.pinned``
-        flag answers here (``SELECT name, version FROM models WHERE pinned``), and
-        :meth:`prune_models` keeps them without any other change."""
-        return set()
+        """The (name, version) pairs a user pinned (``roll models pin``, table
+        ``model_pins``; an unpinned row has no version)."""
+        rows = conn.execute(sa.select(model_pins.c.name, model_pins.c.version)
+                            .where(model_pins.c.version.is_not(None))).all()
+        return {(str(n), int(v)) for n, v in rows}
 
     @staticmethod
     def _evaluated_models(conn: sa.Connection) -> set[tuple[str, int]]:

@@ -8,7 +8,7 @@ import socket
 import sqlite3
 import sys
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from datetime import UTC, datetime
 
 import sqlalchemy as sa
@@ -143,6 +143,12 @@ class StoreBase:
                 yield conn
         except driver_errors() as exc:
             raise self._fail(exc) from None
+
+    def reading(self) -> AbstractContextManager[sa.Connection]:
+        """The public name of :meth:`_read`: one read transaction, for read-only views
+        of the store that select in bulk on their own (``roll_cli.report``), with the
+        store's error messages. Nothing may be written through it."""
+        return self._read()
 
     def revision(self) -> str:
         """The schema's migration revision."""

@@ -101,7 +101,8 @@ class StoreDialect:
         raw.detach()  # ours for good: never returned to the pool, never used for a write
         assert driver is not None
         return ModelProbe(driver, "PRAGMA data_version", (),
-                          "SELECT max(version) FROM models WHERE name = ? AND code_hash = ?", prepare=False)
+                          "SELECT max(version) FROM models WHERE name = ? AND code_hash = ?", prepare=False,
+                          pinned_sql="SELECT version FROM model_pins WHERE name = ?")
 
 
 class PostgresDialect(StoreDialect):
@@ -160,8 +161,11 @@ class PostgresDialect(StoreDialect):
     def change_probe(self, engine: sa.Engine) -> ModelProbe | None:
         """A :class:`ModelProbe` on one autocommit connection of the store's own, whose
         token is the newest *committed* model row's id (``max(id)``, one probe of the
-        primary key's index): a save that commits always raises it, and prune never removes
-        a model's newest version. Only model saves change it. One round trip.
+        primary key's index) times 2**32 plus the newest committed pin change number
+        (``max(model_pins.change)``, one probe of its unique index, revision 0008): a save
+        that commits always raises the first (prune never removes a model's newest
+        version), a pin or an unpin the second (unpinning keeps its row, so it never goes
+        back). Only model saves, pins and unpins change it. One round trip.
 
         Not the id sequence: a save takes its id at the INSERT, before it commits, so a
         token read in between would move while the version lookup still saw the old
@@ -172,22 +176,26 @@ class PostgresDialect(StoreDialect):
         raw.detach()
         assert driver is not None
         driver.autocommit = True
-        return ModelProbe(driver, "SELECT max(id) FROM models", (),
-                          "SELECT max(version) FROM models WHERE name = %s AND code_hash = %s", prepare=True)
+        return ModelProbe(driver, "SELECT coalesce((SELECT max(id) FROM models), 0) * 4294967296 "
+                                  "+ coalesce((SELECT max(change) FROM model_pins), 0)", (),
+                          "SELECT max(version) FROM models WHERE name = %s AND code_hash = %s", prepare=True,
+                          pinned_sql="SELECT version FROM model_pins WHERE name = %s")
 
 
 class ModelProbe:
     """One driver connection of a store's own, outside the pool, that never writes: it
-    answers :meth:`token` (has anything changed?) and :meth:`latest_version` (the newest
+    answers :meth:`token` (has anything changed?), :meth:`latest_version` (the newest
     version of a model and code hash, one statement in autocommit, through the covering
-    index) without SQLAlchemy's per-transaction cost. Thread-safe (one lock)."""
+    index) and :meth:`pinned_version` (the registry's pin, by primary key) without
+    SQLAlchemy's per-transaction cost. Thread-safe (one lock)."""
 
     def __init__(self, driver: Any, token_sql: str, token_params: tuple[Any, ...], latest_sql: str, *,
-                 prepare: bool) -> None:
+                 prepare: bool, pinned_sql: str) -> None:
         self._driver = driver
         self._token_sql = token_sql
         self._token_params = token_params
         self._latest_sql = latest_sql
+        self._pinned_sql = pinned_sql
         self._kw: dict[str, Any] = {"prepare": True} if prepare else {}
         self._lock = threading.Lock()
 
@@ -202,6 +210,12 @@ class ModelProbe:
         with self._lock:
             value = self._driver.execute(self._latest_sql, (name, code_hash), **self._kw).fetchone()[0]
         return None if value is None else int(value)
+
+    def pinned_version(self, name: str) -> int | None:
+        """The pinned version of model ``name`` (``model_pins``), ``None`` if none."""
+        with self._lock:
+            row = self._driver.execute(self._pinned_sql, (name,), **self._kw).fetchone()
+        return None if row is None or row[0] is None else int(row[0])
 
     def close(self) -> None:
         """Close the connection."""

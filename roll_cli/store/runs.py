@@ -56,7 +56,9 @@ class RunsPart(StoreBase):
 
         Args:
             run_id: From :meth:`begin_run`; the run must still be RUNNING.
-            summary: The interpreter's summary (its ``tasks`` become the task tree).
+            summary: The interpreter's summary (its ``tasks`` become the task tree; its
+                ``models``, the learned models the run called, ``runs.models``: revision
+                0008, ``NULL`` when none).
             experiences_: All activations of the run; ``parent_key`` refers to ``key``.
             spec_ids: Spec content hash to spec id (from :meth:`register_spec`); hashes
                 not in it are looked up in the store.
@@ -113,6 +115,7 @@ class RunsPart(StoreBase):
                 status=status.value, wall_end=wall_end, sim_time=float(summary.sim_time), ticks=int(summary.ticks),
                 failure_class=summary.failure_class, failure_message=summary.failure_message,
                 result=summary.result, listener_errors=list(summary.listener_errors),
+                models=[dict(m) for m in summary.models] if summary.models else None,
             ))
         return exp_id
 
@@ -165,6 +168,20 @@ class RunsPart(StoreBase):
                 raise StoreError(f"store {self.url}: no run {run_id}")
             counts = self._exp_counts(conn, [r.id])
         return _run_row(r, counts.get(r.id, 0))
+
+    def run_models(self, run_id: int) -> list[dict[str, Any]] | None:
+        """The learned models run ``run_id``'s plans called (``runs.models``): function,
+        model, version, how it was chosen (``pinned``, ``newest``, ``explicit``) and
+        calls; ``None`` if it called none or was stored before revision 0008.
+
+        Raises:
+            StoreError: there is no such run.
+        """
+        with self._read() as conn:
+            r = conn.execute(sa.select(runs.c.models).where(runs.c.id == int(run_id))).first()
+        if r is None:
+            raise StoreError(f"store {self.url}: no run {run_id}")
+        return None if r.models is None else [dict(m) for m in r.models]
 
     def experience_counts(self, run_id: int) -> dict[str, int]:
         """Number of activations per automaton in one run."""

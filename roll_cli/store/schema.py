@@ -51,6 +51,7 @@ runs = sa.Table(
     sa.Column("sample_rates", JSONText),  # 0006: effective interval Hz by SPEC/AUTOMATON
     sa.Column("campaign_id", Id),  # 0007: campaigns.id (no FK: SQLite adds it only by a table copy)
     sa.Column("campaign_index", sa.BigInteger),  # 0007: run i of the campaign (seed = campaign seed + i)
+    sa.Column("models", JSONText),  # 0008: the learned models its plans called (version, how chosen, calls)
     sa.Index("uq_runs_campaign_index", "campaign_id", "campaign_index", unique=True),  # exactly once
     sqlite_autoincrement=True,
 )
@@ -165,6 +166,16 @@ models = sa.Table(
     sa.UniqueConstraint("name", "version", name="uq_models_name_version"),
     sa.Index("ix_models_name_code_version", "name", "code_hash", "version"),  # 0005
     sqlite_autoincrement=True,
+)
+
+model_pins = sa.Table(  # 0008: the registry's pins (roll models pin / unpin)
+    "model_pins",
+    metadata,
+    sa.Column("name", sa.String, primary_key=True),
+    sa.Column("version", sa.Integer),  # NULL: unpinned (the row stays, so max(change) never goes back)
+    sa.Column("pinned_at", UTCDateTime, nullable=False),  # when the pin last changed
+    sa.Column("change", sa.BigInteger, nullable=False),  # grows with every pin and unpin (the change token's)
+    sa.UniqueConstraint("change", name="uq_model_pins_change"),  # orders concurrent pins (max + 1, retried)
 )
 
 evaluations = sa.Table(

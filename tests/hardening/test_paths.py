@@ -344,6 +344,8 @@ PATH_PARAMS: dict[str, str] = {
     "experiment figure7 world": "in",
     "init directory": "outdir", "store campaigns store": "store",
     "report out": "outdir", "report store": "store", "report figure7": "in",
+    "models list store": "store", "models show store": "store", "models pin store": "store",
+    "models unpin store": "store",
 }
 #: Parameters that take no path (names of plans and automata, numbers, flags, text).
 NOT_PATHS = {"plan_name", "args", "seed", "gui", "record_all", "trace", "json_out", "runs", "lock_wait",
@@ -352,7 +354,7 @@ NOT_PATHS = {"plan_name", "args", "seed", "gui", "record_all", "trace", "json_ou
              "spec_hash", "older_than", "keep_last", "models_keep", "model_name", "drop_task_trees",
              "sampler", "chain", "sim_runs", "allow_training_runs", "all_fluents",
              "strict", "abstraction", "version", "executor", "ray_address", "resume"}
-NAME_NOT_PATH = {"agenda plan", "model plan"}  # a plan's name (model: name or file, matched, never read)
+NAME_NOT_PATH = {"agenda plan", "model plan", "models list name", "models pin name", "models unpin name"}  # a plan's name (model: name or file, matched, never read)
 
 
 def _commands() -> list[tuple[str, object]]:
@@ -467,6 +469,8 @@ def _base_args(command: str, f: dict[str, Path]) -> dict[str, list[str]]:
         "model simulate": {"": [str(f["model"])], "--runs": ["10"]},
         "init": {"": [str(f["root"] / "proj")]},
         "report": {"--store": [db], "--out": [str(f["root"] / "rep")]},
+        "models list": {"--store": [db]}, "models show": {"": ["navigation_time"], "--store": [db]},
+        "models pin": {"": ["navigation_time", "1"], "--store": [db]}, "models unpin": {"": ["navigation_time"], "--store": [db]},
     }[command]
 
 

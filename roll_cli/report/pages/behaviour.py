@@ -67,7 +67,7 @@ def root_automata(store: ExperienceStore) -> list[str]:
     from roll_cli.store.schema import experiences
 
     e = experiences.c
-    with store._read() as conn:  # the store's read transaction, as roll_cli.report.data reads
+    with store.reading() as conn:  # the store's read transaction, as roll_cli.report.data reads
         names = conn.execute(sa.select(e.automaton).where(e.parent_id.is_(None)).distinct()).scalars().all()
     return sorted(str(n) for n in names)
 
@@ -83,7 +83,7 @@ def activation_trees(store: ExperienceStore, automaton: str) -> tuple[str | None
 
     e = experiences.c
     join = experiences.join(specs, e.spec_id == specs.c.id)
-    with store._read() as conn:
+    with store.reading() as conn:
         spec_hash = conn.execute(sa.select(specs.c.content_hash).select_from(join)
                                  .where(e.automaton == automaton, e.parent_id.is_(None))
                                  .order_by(e.id.desc()).limit(1)).scalar()
@@ -400,7 +400,7 @@ def task_trees(store: ExperienceStore, run_ids: Sequence[int], chunk: int = 200)
         q = (sa.select(c.run_id, c.task_id, c.parent_id, c.path, c.kind, c.name, sa.type_coerce(c.args, sa.Text),
                        c.status, c.failure_class, c.t_begin, c.t_end)
              .where(c.run_id.in_(part)).order_by(c.run_id, c.task_id))
-        with store._read() as conn:  # the store's read transaction, as roll_cli.report.data reads
+        with store.reading() as conn:  # the store's read transaction, as roll_cli.report.data reads
             for rid, tid, pid, path, kind, name, args, status, fc, tb, te in conn.execute(q):
                 got = decoded.get(args)
                 if got is None:

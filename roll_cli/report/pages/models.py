@@ -302,7 +302,7 @@ def model_uses(store: ExperienceStore) -> dict[tuple[str, int], dict[str, list[i
     if col is None:
         return {}
     out: dict[tuple[str, int], dict[str, list[int]]] = {}
-    with store._read() as conn:  # the store's read transaction, as roll_cli.report.data reads
+    with store.reading() as conn:  # the store's read transaction, as roll_cli.report.data reads
         for rid, used in conn.execute(sa.select(runs.c.id, col).where(col.is_not(None)).order_by(runs.c.id)):
             for m in used if isinstance(used, list) else []:
                 if not isinstance(m, Mapping) or _int(m.get("version")) is None:
@@ -555,7 +555,7 @@ class ModelsPage:
 
         from roll_cli.store.schema import evaluations, models
 
-        with ctx.store._read() as conn:  # two indexed existence checks (stats() counts every table)
+        with ctx.store.reading() as conn:  # two indexed existence checks (stats() counts every table)
             return any(conn.execute(sa.select(t.c.id).limit(1)).first() is not None for t in (models, evaluations))
 
     def write(self, ctx: ReportContext) -> list[Path]:
