@@ -20,6 +20,8 @@ ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 PIPELINE = "<!-- pipeline -->"
 OUTPUT = "<!-- pipeline-output -->"
+LOOK = "<!-- look -->"
+RAY = "<!-- ray -->"
 #: A row of `roll evaluate`'s table: predictor, n, MAE, RMSE (whatever the borders are).
 SCORE_ROW = re.compile(r"^\W*([A-Za-z_]\w*)\W+(\d+)\W+(\d+\.\d+)\W+(\d+\.\d+)\W*$")
 
@@ -66,8 +68,9 @@ def test_score_rows_read_a_rich_table() -> None:
 @pytest.mark.timeout(600)
 def test_readme_pipeline_runs_verbatim_and_prints_what_the_readme_shows(tmp_path: Path) -> None:
     _, lines = fenced_after(PIPELINE)
+    _, look = fenced_after(LOOK)  # runs after the pipeline, in the same project
     script = tmp_path / "pipeline.sh"
-    script.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    script.write_text("\n".join([*lines, "echo '--- look'", *look]) + "\n", encoding="utf-8")
     work = tmp_path / "empty"
     work.mkdir()
     env = {k: v for k, v in os.environ.items() if not k.startswith("ROLL_")}
@@ -78,4 +81,50 @@ def test_readme_pipeline_runs_verbatim_and_prints_what_the_readme_shows(tmp_path
     assert res.returncode == 0, f"exit {res.returncode}\n--- stdout\n{res.stdout[-3000:]}\n--- stderr\n{res.stderr[-3000:]}"
     assert (work / "proj" / "data" / "roll.db").is_file()  # the default store, inside the project
     _, shown = fenced_after(OUTPUT)
-    assert score_rows(res.stdout.splitlines()) == score_rows(shown), res.stdout
+    before, after = res.stdout.split("--- look", 1)
+    assert score_rows(before.splitlines()) == score_rows(shown), res.stdout
+    proj = work / "proj"
+    assert (proj / "report" / "index.html").is_file() and (proj / "report" / "runs").is_dir()
+    assert (proj / "run1.mcap").stat().st_size > 0
+    # the run after the pin used v1 because it was pinned, and the store says so
+    shown_run = subprocess.run(["roll", "store", "show", "--json", _last_run_id(proj, env)], cwd=proj, env=env,
+                               capture_output=True, text=True, check=True)
+    import json
+
+    models = json.loads(shown_run.stdout)["models"]
+    assert [(m["model"], m["version"], m["chosen"]) for m in models] == [("navigation_time", 1, "pinned")], models
+
+
+def _last_run_id(proj: Path, env: dict[str, str]) -> str:
+    import json
+
+    out = subprocess.run(["roll", "store", "runs", "--json", "--limit", "1"], cwd=proj, env=env,
+                         capture_output=True, text=True, check=True).stdout
+    rows = json.loads(out)
+    rows = rows["runs"] if isinstance(rows, dict) else rows
+    return str(rows[0]["id"])
+
+
+def test_readme_ray_campaign_is_three_lines_of_real_options() -> None:
+    """The README's Ray campaign: three lines, and every option it gives is one the command has
+    (parsed by the real CLI, nothing run)."""
+    import shlex
+
+    import click
+    import typer
+
+    from roll_cli.cli.app import app
+
+    lang, lines = fenced_after(RAY)
+    assert lang == "bash" and len([ln for ln in lines if ln.strip()]) == 3, lines
+    root = typer.main.get_command(app)
+    for ln in lines:
+        words = shlex.split(ln.split("  #")[0])
+        if words[0] != "roll":
+            continue
+        cmd, rest = root, words[1:]
+        while isinstance(cmd, click.Group):
+            cmd, rest = cmd.commands[rest[0]], rest[1:]
+        ctx = cmd.make_context(" ".join(words[:2]), rest, resilient_parsing=False)
+        assert ctx.params, ln
+    assert "--executor ray" in "\n".join(lines)
