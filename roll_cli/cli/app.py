@@ -393,7 +393,7 @@ def _mount_registry_and_report() -> None:
     from roll_cli.cli.report_cmd import report
 
     app.add_typer(models_app, name="models")
-    app.command("report")(report)
+    app.command("report", short_help="Write a self-contained HTML report of the store (open DIR/index.html).")(report)
 
 
 _mount_registry_and_report()
