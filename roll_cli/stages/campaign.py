@@ -38,8 +38,8 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -51,7 +51,7 @@ from roll_cli.stages.session import SpecRow
 if TYPE_CHECKING:
     from roll_cli.stages.run import CollectResult
     from roll_cli.store import ExperienceStore
-    from roll_cli.store.campaigns import CampaignRow
+    from roll_cli.store.campaigns import CampaignRow, CampaignRunRead
 
 EXECUTORS = ("local", "ray")
 #: The pip command ``--executor ray`` names when Ray is not installed.
@@ -78,11 +78,25 @@ class CampaignParams:
     trace: bool = True
     lock_timeout: float | None = None
 
+    def files(self) -> dict[str, str]:
+        """The campaign's input files (plan, specs, learning specs, a world file) by
+        absolute path, each with the SHA-256 of its content; names of shipped files
+        (a world name, ...) are not files and are left out."""
+        import hashlib
+
+        out: dict[str, str] = {}
+        for f in (self.plan_file, *self.specs, *self.learned, *(() if self.world is None else (self.world,))):
+            p = Path(f)
+            if p.is_file() and f not in out:
+                out[f] = hashlib.sha256(p.read_bytes()).hexdigest()
+        return out
+
     def to_json(self) -> dict[str, Any]:
-        """The campaign's stored parameters."""
+        """The campaign's stored parameters, with the content hashes of its files
+        (``files``: what ``--resume`` checks)."""
         return {"specs": list(self.specs), "plan_file": self.plan_file, "plan": self.plan_name,
                 "world": self.world, "args": self.args, "seed": self.seed, "runs": self.runs,
-                "learned": list(self.learned), "trace": self.trace}
+                "learned": list(self.learned), "trace": self.trace, "files": self.files()}
 
     @classmethod
     def of(cls, row: CampaignRow, lock_timeout: float | None = None) -> CampaignParams:
@@ -92,6 +106,31 @@ class CampaignParams:
                    world=p.get("world"), args=dict(p.get("args") or {}), seed=row.seed, runs=row.runs,
                    learned=tuple(p.get("learned") or ()), trace=bool(p.get("trace", True)),
                    lock_timeout=lock_timeout)
+
+
+def unchanged_files(row: CampaignRow) -> list[str]:
+    """Check that the files of a campaign to resume are those it was created with
+    (``files``, their content hashes); warnings to print (a campaign created before
+    roll recorded them cannot be checked).
+
+    Raises:
+        RollError: a file changed or is gone (resuming would mix runs of two versions).
+    """
+    import hashlib
+
+    files = row.parameters.get("files")
+    if not isinstance(files, dict):
+        return [f"campaign {row.id} was created before roll recorded its files' content: "
+                "its plan and specs cannot be checked for changes"]
+    for f, h in files.items():
+        p = Path(f)
+        if not p.is_file():
+            raise RollError(f"{f}: this file of campaign {row.id} is gone; --resume needs the files the campaign "
+                            "was created with (start a new campaign)")
+        if hashlib.sha256(p.read_bytes()).hexdigest() != h:
+            raise RollError(f"{f}: changed since campaign {row.id} was created; --resume would mix runs of "
+                            "two versions (restore the file, or start a new campaign)")
+    return []
 
 
 def absolute(path: str | Path) -> str:
@@ -179,8 +218,8 @@ def run_chunk(params: CampaignParams, store_url: str, campaign_id: int, indices:
     from roll_cli.store import open_store
 
     with open_store(store_url, lock_timeout=params.lock_timeout) as store:
-        missing = set(store.campaign_missing(campaign_id))
-    todo = [i for i in indices if i in missing]
+        complete = store.campaign_complete(campaign_id, indices)
+    todo = [i for i in indices if i not in complete]
     sinks: list[CampaignSink] = []
 
     def make_sink(store: ExperienceStore, tick: float, rates: dict[str, float]) -> CampaignSink:
@@ -201,29 +240,78 @@ def run_chunk(params: CampaignParams, store_url: str, campaign_id: int, indices:
 #: The fewest runs a chunk holds (unless a worker's share is smaller): a chunk's
 #: start-up (process, imports, world) costs several runs.
 MIN_CHUNK = 10
+#: The most runs a chunk holds: a big campaign is many chunks, for balance (a worker
+#: that finishes early takes the next one) and so that a driver's memory and a
+#: chunk's own bookkeeping stay small (D: the chunk bound).
+MAX_CHUNK = 100
+#: The most runs one campaign may ask for (``--runs``).
+MAX_RUNS = 10_000_000
 
 
-def chunks_of(indices: Sequence[int], jobs: int) -> list[list[int]]:
-    """Indices in chunks for ``jobs`` workers: about two chunks per worker (for balance)
-    but at least :data:`MIN_CHUNK` runs each (or one chunk per worker), each a worker's
-    long-lived task (its first run pays the start-up)."""
-    if not indices:
-        return []
-    n = len(indices)
-    size = max(1, -(-n // (2 * jobs)), min(-(-n // jobs), MIN_CHUNK))
-    return [list(indices[k:k + size]) for k in range(0, len(indices), size)]
+def chunks_of(indices: Iterable[int], jobs: int, n: int | None = None) -> Iterator[list[int]]:
+    """Indices (``n`` of them: ``len(indices)`` unless given) in chunks for ``jobs``
+    workers, made as they are taken: about two chunks per worker (for balance) but at
+    least :data:`MIN_CHUNK` runs each (or one chunk per worker), and at most
+    :data:`MAX_CHUNK`; each a worker's long-lived task (its first run pays the start-up)."""
+    if n is None:
+        n = len(indices)  # type: ignore[arg-type]
+    if not n:
+        return
+    size = min(MAX_CHUNK, max(1, -(-n // (2 * jobs)), min(-(-n // jobs), MIN_CHUNK)))
+    chunk: list[int] = []
+    for i in indices:
+        chunk.append(i)
+        if len(chunk) == size:
+            yield chunk
+            chunk = []
+    if chunk:
+        yield chunk
+
+
+def span_count(spans: Sequence[range]) -> int:
+    """How many indices ``spans`` (:meth:`~roll_cli.store.campaigns.CampaignPart.campaign_missing`) hold."""
+    return sum(len(r) for r in spans)
+
+
+def check_runs(runs: int) -> None:
+    """``--runs`` within 1..:data:`MAX_RUNS` (one line, before anything is written)."""
+    if not 1 <= runs <= MAX_RUNS:
+        raise RollError(f"--runs must be between 1 and {MAX_RUNS:,} (a bigger collection is several campaigns), "
+                        f"not {runs:,}")
 
 
 def ray_temp_dir() -> Path:
     """Where a local Ray cluster started by roll keeps its folders:
     ``$ROLL_RAY_TMPDIR``, else ``$TMPDIR/roll-ray-<uid>`` (short: Ray's socket paths
-    must fit in 107 bytes)."""
+    must fit in 107 bytes). See :func:`ray_folder`."""
     env = os.environ.get("ROLL_RAY_TMPDIR")
     if env:
         return Path(env)
     import tempfile
 
     return Path(tempfile.gettempdir()) / f"roll-ray-{os.getuid()}"
+
+
+def ray_folder() -> Path:
+    """The folder given to Ray: ``ray`` inside :func:`ray_temp_dir`, which is created
+    0700, or, if it exists, must be a folder of this user's (else a one-line
+    :class:`RollError`); the default one is made 0700 again. Ray makes its own folder
+    world-writable (``chmod 0777``, for clusters shared by several users): the private
+    folder around it keeps other users out."""
+    import stat
+
+    base = ray_temp_dir()
+    try:
+        base.mkdir(parents=True, mode=0o700)
+    except FileExistsError:
+        pass
+    st = base.lstat()
+    if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid():
+        raise RollError(f"{base}: Ray's folder must be a folder of this user's (uid {os.getuid()}), "
+                        "not someone else's or a link: remove it, or set ROLL_RAY_TMPDIR")
+    if st.st_mode & 0o077 and not os.environ.get("ROLL_RAY_TMPDIR"):
+        base.chmod(0o700)  # roll's own folder, widened by an older roll's Ray
+    return base / "ray"
 
 
 def import_ray() -> Any:
@@ -243,14 +331,50 @@ class CampaignOutcome:
     campaign: CampaignRow
     result: CollectResult | None = None
     executed: int = 0
+    #: The indices of the runs in ``result``.
+    stored: set[int] = field(default_factory=set)
 
     def add(self, r: ChunkResult) -> None:
         """Fold in one chunk."""
         self.executed += len(r.stored)
+        self.stored.update(r.stored)
         if self.result is None:
             self.result = r.result
         else:
             self.result.merge(r.result)
+
+    def add_read(self, reads: Sequence[CampaignRunRead]) -> None:
+        """Fold in runs read back from the store (:func:`_add_lost`)."""
+        from roll_cli.stages.run import CollectResult, RunLine
+
+        automata = set(self.result.automata) if self.result is not None and self.result.automata else None
+        part = CollectResult()
+        for read in reads:
+            r = read.run
+            mine = {a: c for a, c in read.counts.items()
+                    if (a in automata if automata is not None else a != "robot-path")}
+            info = RunInfo(plan=r.plan, plan_file=r.plan_file, world=r.world, seed=r.seed, args=dict(r.args),
+                           command=r.command)
+            line = {"run_id": r.id, "plan": r.plan, "status": str(r.status), "result": r.result,
+                    "sim_time": round(float(r.sim_time or 0.0), 6), "task_count": read.task_count,
+                    "tasks_per_primitive": dict(sorted(read.primitives.items())), "failure_class": r.failure_class,
+                    "failure_message": r.failure_message,
+                    "experiences": sum(c["activations"] for c in mine.values()),
+                    "stored_by_automaton": {a: c["activations"] for a, c in sorted(read.counts.items())},
+                    "learned_calls": [{k: m.get(k) for k in ("function", "model", "version", "calls")}
+                                      for m in read.models],
+                    "automaton_errors": []}  # not stored: the dead attempt's are lost
+            part.runs.append(RunLine(r.id, info, r.status, r.listener_errors, line))
+            for a, c in mine.items():
+                into = part._counts.setdefault(a, {"activations": 0, "data": 0, "failures": 0})  # noqa: SLF001
+                for k, v in c.items():
+                    into[k] += v
+            self.stored.add(read.index)
+            self.executed += 1
+        if self.result is None:
+            self.result = part
+        else:
+            self.result.merge(part)
 
     def to_json(self) -> dict[str, Any]:
         """The ``--json`` summary: ``roll collect``'s, plus the campaign."""
@@ -271,23 +395,32 @@ class Interrupted(Exception):  # noqa: N818 (a state, not an error)
         self.reason = reason
 
 
-def prepare(params: CampaignParams, store_url: str, resume: int | None) -> tuple[int, list[int]]:
-    """Check everything (as ``roll collect`` does before its first run; nothing is run)
-    and create the campaign, or read the one to resume: (id, indices to run)."""
+def check_campaign(params: CampaignParams, store_url: str) -> None:
+    """Check everything (as ``roll collect`` does before its first run; nothing is run
+    and no campaign is created)."""
     from roll_cli.stages.run import collect
-    from roll_cli.store import open_store
 
+    check_runs(params.runs)
     collect(params.specs, params.plan_file, store_url, plan_name=params.plan_name, seeds=[], world_file=params.world,
             args=params.args, learned_specs=params.learned, trace=params.trace, lock_timeout=params.lock_timeout)
+
+
+def start_campaign(params: CampaignParams, store_url: str, resume: int | None) -> tuple[int, list[range]]:
+    """Create the campaign, or read the one to resume: (id, the indices to run as ranges)."""
+    from roll_cli.store import open_store
+
     with open_store(store_url, lock_timeout=params.lock_timeout) as store:
         if resume is not None:
             return resume, store.campaign_missing(resume)
         cid = store.create_campaign(params.seed, params.runs, params.to_json())
-    return cid, list(range(params.runs))
+    return cid, [range(params.runs)]
 
 
-def campaign_params(store_url: str, campaign_id: int, lock_timeout: float | None) -> CampaignParams:
-    """The stored parameters of a campaign to resume (``RollError`` if there is none)."""
+def campaign_params(store_url: str, campaign_id: int,
+                    lock_timeout: float | None) -> tuple[CampaignParams, list[str]]:
+    """The stored parameters of a campaign to resume, once its files are checked
+    (:func:`unchanged_files`), and the warnings to print; ``RollError`` if there is no
+    such campaign or a file changed."""
     from roll_cli.store import open_store
 
     with open_store(store_url, readonly=True, lock_timeout=lock_timeout) as store:
@@ -295,7 +428,20 @@ def campaign_params(store_url: str, campaign_id: int, lock_timeout: float | None
             row = store.campaign(campaign_id)
         except StoreError as exc:
             raise RollError(str(exc)) from None
-    return CampaignParams.of(row, lock_timeout)
+    warnings = unchanged_files(row)
+    return CampaignParams.of(row, lock_timeout), warnings
+
+
+def campaign_row(store_url: str, campaign_id: int, lock_timeout: float | None) -> CampaignRow | None:
+    """The campaign's counts now (``None`` if they cannot be read): what an interrupted
+    campaign's ``--json`` reports."""
+    from roll_cli.store import open_store
+
+    try:
+        with open_store(worker_url(store_url), readonly=True, lock_timeout=lock_timeout) as store:
+            return store.campaign(campaign_id)
+    except Exception:  # noqa: BLE001 (the report of an interruption must not fail on it)
+        return None
 
 
 def run_campaign(params: CampaignParams, store_url: str, *, jobs: int = 1, executor: str = "local",
@@ -304,51 +450,112 @@ def run_campaign(params: CampaignParams, store_url: str, *, jobs: int = 1, execu
                  on_start: Callable[[int, int], None] | None = None) -> CampaignOutcome:
     """Run a campaign (or the rest of one, ``resume``), with ``jobs`` workers.
 
-    ``on_start(campaign_id, n)`` is called once everything is checked, with the number of
-    runs to do; ``on_progress`` with the campaign's counts as they change.
+    Everything is checked, and for a parallel campaign the executor connected (a SQLite
+    store with Ray workers on another host is refused), before the campaign is created.
+    ``on_start(campaign_id, n)`` is called then, with the number of runs to do;
+    ``on_progress`` with the campaign's counts as they change.
 
     Raises:
-        Interrupted: on Ctrl-C, once pending work is cancelled.
+        Interrupted: on Ctrl-C or a dead local worker, once pending work is cancelled
+            and running workers are stopped (nothing commits after it).
     """
     from concurrent.futures.process import BrokenProcessPool
 
-    from roll_cli.store import open_store
-
-    check_executor(executor, jobs)
     from roll_cli.store.engine import parse_target
 
+    check_executor(executor, jobs)
     url = worker_url(store_url)
     parallel = executor == "ray" or jobs > 1
     target = parse_target(url)
     if target.backend == "sqlite" and target.path is None:
         raise RollError("an in-memory store cannot hold a campaign (each open is a new database): "
                         "use a file or PostgreSQL store")
-    cid, todo = prepare(params, url, resume)
-    if on_start is not None:
-        on_start(cid, len(todo))
-    with open_store(url, readonly=True, lock_timeout=params.lock_timeout) as store:
-        out = CampaignOutcome(campaign=store.campaign(cid))
-    if not todo:
-        return out
+    check_campaign(params, url)
+    started: list[int] = []
     try:
         if not parallel:
-            # In this process, no other handle on the store stays open while its runs are
-            # written: opening a SQLite store reads the file's header through a descriptor of
-            # its own, and closing any descriptor of a file drops all of this process's
-            # POSIX locks on it, SQLite's included (another process could then checkpoint
-            # under our feet: "database disk image is malformed", found by the
-            # four-collector test). Progress is counted from the runs themselves.
-            out.add(run_chunk(params, url, cid, todo, on_run=_counting(out.campaign, on_progress)))
-        else:
-            with open_store(url, readonly=True, lock_timeout=params.lock_timeout) as store:
-                _run_parallel(params, url, cid, todo, jobs, executor, ray_address, out, store, on_progress)
+            return _run_here(params, url, resume, started, on_start, on_progress)
+        with Fanout(executor, jobs, ray_address, backend=target.backend) as fan:
+            return _run_on(fan, params, url, resume, started, on_start, on_progress)
     except KeyboardInterrupt:
-        raise Interrupted(cid) from None
+        if not started:
+            raise
+        raise Interrupted(started[0]) from None
     except BrokenProcessPool:
-        raise Interrupted(cid, "a worker process died") from None
+        if not started:
+            raise
+        raise Interrupted(started[0], "a worker process died") from None
+
+
+def _begin(params: CampaignParams, url: str, resume: int | None, started: list[int],
+           on_start: Callable[[int, int], None] | None) -> tuple[CampaignOutcome, list[range]]:
+    from roll_cli.store import open_store
+
+    cid, spans = start_campaign(params, url, resume)
+    started.append(cid)
+    if on_start is not None:
+        on_start(cid, span_count(spans))
     with open_store(url, readonly=True, lock_timeout=params.lock_timeout) as store:
-        out.campaign = store.campaign(cid)
+        return CampaignOutcome(campaign=store.campaign(cid)), spans
+
+
+def _finish(out: CampaignOutcome, url: str, lock_timeout: float | None) -> CampaignOutcome:
+    from roll_cli.store import open_store
+
+    with open_store(url, readonly=True, lock_timeout=lock_timeout) as store:
+        out.campaign = store.campaign(out.campaign.id)
     return out
+
+
+def _run_here(params: CampaignParams, url: str, resume: int | None, started: list[int],
+              on_start: Callable[[int, int], None] | None,
+              on_progress: Callable[[CampaignRow], None] | None) -> CampaignOutcome:
+    """``jobs == 1``: the runs in this process, as one ``roll collect``.
+
+    No other handle on the store stays open while its runs are written: opening a
+    SQLite store reads the file's header through a descriptor of its own, and closing
+    any descriptor of a file drops all of this process's POSIX locks on it, SQLite's
+    included (another process could then checkpoint under our feet: "database disk
+    image is malformed", found by the four-collector test). Progress is counted from
+    the runs themselves."""
+    out, spans = _begin(params, url, resume, started, on_start)
+    if not spans:
+        return out
+    todo = [i for r in spans for i in r]
+    out.add(run_chunk(params, url, out.campaign.id, todo, on_run=_counting(out.campaign, on_progress)))
+    return _finish(out, url, params.lock_timeout)
+
+
+def _run_on(fan: Fanout, params: CampaignParams, url: str, resume: int | None, started: list[int],
+            on_start: Callable[[int, int], None] | None,
+            on_progress: Callable[[CampaignRow], None] | None) -> CampaignOutcome:
+    """The campaign's chunks on ``fan``'s workers (the executor is connected)."""
+    from roll_cli.store import open_store
+
+    out, spans = _begin(params, url, resume, started, on_start)
+    if not spans:
+        return out
+    with open_store(url, readonly=True, lock_timeout=params.lock_timeout) as store:
+        _run_parallel(params, url, out.campaign.id, spans, fan, out, store, on_progress)
+        _add_lost(out, store, spans, out.campaign.done)
+    return _finish(out, url, params.lock_timeout)
+
+
+def _add_lost(out: CampaignOutcome, store: ExperienceStore, spans: Sequence[range], before: int) -> None:
+    """Runs stored by a Ray attempt that died before returning its chunk (its retry
+    skipped them as complete): read back from the store into the summary, so that it
+    counts every run this execution stored. ``before``: the campaign's done count when
+    this execution began; nothing is read unless some run is unaccounted for."""
+    from itertools import chain, islice
+
+    cid = out.campaign.id
+    if store.campaign(cid).done <= before + out.executed:
+        return
+    it = chain.from_iterable(spans)
+    while batch := list(islice(it, 500)):
+        lost = sorted(store.campaign_complete(cid, batch) - out.stored)
+        if lost:
+            out.add_read(store.campaign_run_lines(cid, lost))
 
 
 def _counting(first: CampaignRow, on_progress: Callable[[CampaignRow], None] | None) -> Callable[[Any], None] | None:
@@ -369,25 +576,27 @@ def _counting(first: CampaignRow, on_progress: Callable[[CampaignRow], None] | N
     return on_run
 
 
-def _run_parallel(params: CampaignParams, url: str, cid: int, todo: list[int], jobs: int, executor: str,
-                  address: str | None, out: CampaignOutcome, store: ExperienceStore,
+def _run_parallel(params: CampaignParams, url: str, cid: int, spans: Sequence[range], fan: Fanout,
+                  out: CampaignOutcome, store: ExperienceStore,
                   on_progress: Callable[[CampaignRow], None] | None) -> None:
-    """The campaign's chunks on the pool or on Ray (:class:`Fanout`); progress read from
-    the store. On Ray, a chunk whose every attempt died leaves indices behind: one more
-    pass over them once every chunk is done."""
-    passes = {"rest": executor == "ray"}
+    """The campaign's chunks on the pool or on Ray (:class:`Fanout`), made as they are
+    taken; progress read from the store. On Ray, a chunk whose every attempt died leaves
+    indices behind: one more pass over them once every chunk is done."""
+    from itertools import chain
 
-    def more() -> list[tuple[Any, ...]]:
+    passes = {"rest": fan.ray is not None}
+
+    def calls(spans: Sequence[range]) -> Iterator[tuple[Any, ...]]:
+        for c in chunks_of(chain.from_iterable(spans), fan.jobs, span_count(spans)):
+            yield (params, url, cid, c)
+
+    def more() -> Iterable[tuple[Any, ...]]:
         if not passes.pop("rest", False):
-            return []
-        rest = store.campaign_missing(cid)
-        return [(params, url, cid, rest)] if rest else []
+            return ()
+        return calls(store.campaign_missing(cid))
 
-    with Fanout(executor, jobs, address, backend=store.backend) as fan:
-        fan.run(run_chunk, [(params, url, cid, c) for c in chunks_of(todo, jobs)],
-                on_result=lambda _k, r: out.add(r),
-                on_poll=None if on_progress is None else lambda: on_progress(store.campaign(cid)),
-                more=more)
+    fan.run(run_chunk, calls(spans), on_result=lambda _k, r: out.add(r),
+            on_poll=None if on_progress is None else lambda: on_progress(store.campaign(cid)), more=more)
 
 
 def check_executor(executor: str, jobs: int) -> Any:
@@ -481,76 +690,100 @@ class Fanout:
         n = queue.qsize()
         return list(queue.get_nowait_batch(n)) if n else []
 
-    def run(self, task: Callable[..., Any], calls: Sequence[tuple[Any, ...]], *,
+    def run(self, task: Callable[..., Any], calls: Iterable[tuple[Any, ...]], *,
             on_result: Callable[[int, Any], None], on_poll: Callable[[], None] | None = None,
-            more: Callable[[], Sequence[tuple[Any, ...]]] | None = None, retries: int = 3,
+            more: Callable[[], Iterable[tuple[Any, ...]]] | None = None, retries: int = 3,
             cpus: int = 1) -> None:
         """Run ``task(*call)`` for every call, at most ``jobs`` CPUs' worth at a time
         (a task takes ``cpus``: on Ray it reserves them, and ``jobs // cpus`` tasks are in
-        flight; the pool runs ``jobs // cpus`` processes);
-        ``on_result(k, result)`` as call ``k`` finishes (in any order), ``on_poll`` about
-        every :data:`POLL` seconds. Once every call is done, ``more()`` may give further
-        calls (numbered on). On Ray a task whose worker died is retried ``retries``
-        times. On any exception (Ctrl-C too), pending tasks are cancelled and running
-        ones stopped, then it is raised."""
+        flight; the pool runs ``jobs // cpus`` processes). Calls are taken from ``calls``
+        only as a slot frees (none is queued that could not be recalled), so ``calls``
+        may be made lazily. ``on_result(k, result)`` as call ``k`` finishes (in any
+        order), ``on_poll`` about every :data:`POLL` seconds. Once every call is done,
+        ``more()`` may give further calls (numbered on). On Ray a task whose worker died
+        is retried ``retries`` times. On any exception (Ctrl-C too), no further call is
+        started and the running ones are stopped (the pool's worker processes are
+        terminated and waited for), then it is raised."""
         slots = max(1, self.jobs // cpus)
         if self.ray is not None:
             self._run_ray(task, calls, on_result, on_poll, more, retries, slots, cpus)
         else:
             self._run_pool(task, calls, on_result, on_poll, more, slots)
 
-    def _run_pool(self, task: Callable[..., Any], calls: Sequence[tuple[Any, ...]],
+    @staticmethod
+    def _feed(calls: Iterable[tuple[Any, ...]],
+              more: Callable[[], Iterable[tuple[Any, ...]]] | None) -> Callable[[bool], tuple[Any, ...] | None]:
+        """The next call, or ``None``: ``next(idle)`` with ``idle`` true once nothing is
+        in flight (only then may ``more()`` give further calls)."""
+        state = {"it": iter(calls)}
+
+        def next_call(idle: bool) -> tuple[Any, ...] | None:
+            while True:
+                c = next(state["it"], None)
+                if c is not None or not idle or more is None:
+                    return c
+                extra = iter(more())
+                c = next(extra, None)
+                if c is None:
+                    return None
+                state["it"] = extra
+                return c
+
+        return next_call
+
+    def _run_pool(self, task: Callable[..., Any], calls: Iterable[tuple[Any, ...]],
                   on_result: Callable[[int, Any], None], on_poll: Callable[[], None] | None,
-                  more: Callable[[], Sequence[tuple[Any, ...]]] | None, slots: int) -> None:
+                  more: Callable[[], Iterable[tuple[Any, ...]]] | None, slots: int) -> None:
         import multiprocessing
-        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+        from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 
         if self._pool is None:
             ctx = multiprocessing.get_context("forkserver")  # workers fork from a server that imported roll once
             ctx.set_forkserver_preload(list(self.preload))
             self._pool = ProcessPoolExecutor(max_workers=slots, mp_context=ctx)
         pool = self._pool
+        next_call = self._feed(calls, more)
+        futs: dict[Future[Any], int] = {}
+        n = 0
         try:
-            batch, n = list(calls), 0
-            while batch:
-                futs = {pool.submit(task, *c): n + k for k, c in enumerate(batch)}
-                n += len(batch)
-                pending = set(futs)
-                while pending:
-                    done, pending = wait(pending, timeout=POLL, return_when=FIRST_COMPLETED)
-                    for f in done:
-                        on_result(futs[f], f.result())
-                    if on_poll is not None:
-                        on_poll()
-                batch = list(more()) if more is not None else []
+            while True:
+                while len(futs) < slots:  # at most one task per worker: nothing queued behind them
+                    c = next_call(not futs)
+                    if c is None:
+                        break
+                    futs[pool.submit(task, *c)] = n
+                    n += 1
+                if not futs:
+                    break
+                done, _ = wait(futs, timeout=POLL, return_when=FIRST_COMPLETED)
+                for f in done:
+                    on_result(futs.pop(f), f.result())
+                if on_poll is not None:
+                    on_poll()
         except BaseException:
             self._pool = None
-            pool.shutdown(wait=False, cancel_futures=True)
-            for p in list((getattr(pool, "_processes", None) or {}).values()):  # running tasks too
-                p.terminate()
+            _stop_pool(pool, futs)
             raise
 
-    def _run_ray(self, task: Callable[..., Any], calls: Sequence[tuple[Any, ...]],
+    def _run_ray(self, task: Callable[..., Any], calls: Iterable[tuple[Any, ...]],
                  on_result: Callable[[int, Any], None], on_poll: Callable[[], None] | None,
-                 more: Callable[[], Sequence[tuple[Any, ...]]] | None, retries: int, slots: int,
+                 more: Callable[[], Iterable[tuple[Any, ...]]] | None, retries: int, slots: int,
                  cpus: int) -> None:
         ray = self.ray
         remote = ray.remote(max_retries=retries, num_cpus=cpus)(task)
-        queue = list(enumerate(calls))
-        n = len(queue)
+        next_call = self._feed(calls, more)
+        n = 0
         pending: dict[Any, int] = {}
         try:
             while True:
-                while queue and len(pending) < slots:  # at most `jobs` CPUs' worth in flight
-                    k, c = queue.pop(0)
-                    pending[remote.remote(*c)] = k
-                if not pending:
-                    extra = list(more()) if more is not None else []
-                    if not extra:
+                while len(pending) < slots:  # at most `jobs` CPUs' worth in flight
+                    c = next_call(not pending)
+                    if c is None:
                         break
-                    queue = list(enumerate(extra, start=n))
-                    n += len(extra)
-                    continue
+                    pending[remote.remote(*c)] = n
+                    n += 1
+                if not pending:
+                    break
                 done, _ = ray.wait(list(pending), num_returns=1, timeout=POLL)
                 for ref in done:
                     on_result(pending.pop(ref), ray.get(ref))
@@ -561,11 +794,38 @@ class Fanout:
                 ray.cancel(ref, force=True)
             raise
 
+
+#: How long a terminated pool worker is given to exit before it is killed (seconds).
+STOP_GRACE = 5.0
+
+
+def _stop_pool(pool: Any, futs: Iterable[Any]) -> None:
+    """Stop a process pool now: its tasks not started are cancelled, its worker
+    processes (running tasks) terminated, and waited for, so that none commits a run
+    after this returns. The processes are taken before ``shutdown()``, which drops the
+    pool's table of them."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for f in futs:
+        f.cancel()
+    for p in procs:
+        if p.is_alive():
+            p.terminate()  # SIGTERM: a run's open transaction is never committed
+    end = time.monotonic() + STOP_GRACE
+    for p in procs:
+        p.join(max(0.0, end - time.monotonic()))
+        if p.is_alive():
+            p.kill()
+            p.join(STOP_GRACE)
+    pool.shutdown(wait=False, cancel_futures=True)
+
+
 def connect_ray(ray: Any, address: str | None, jobs: int, backend: str) -> bool:
     """Connect to the cluster at ``address`` / ``RAY_ADDRESS``, or start a local one
-    with ``jobs`` CPUs and its folders under :func:`ray_temp_dir`; whether this call
-    connected (and so disconnects). A SQLite store with a cluster of several nodes is
-    refused."""
+    with ``jobs`` CPUs and its folders under :func:`ray_folder`; whether this call
+    connected (and so disconnects). A SQLite store with a cluster that has a node on
+    another host (an alive node whose address is not one of this machine's,
+    :func:`local_addresses`) is refused: its workers would open a file of that name on
+    their own file system."""
     address = address or os.environ.get("RAY_ADDRESS") or None
     if ray.is_initialized():
         started = False
@@ -573,19 +833,54 @@ def connect_ray(ray: Any, address: str | None, jobs: int, backend: str) -> bool:
         ray.init(address=address, logging_level="ERROR", log_to_driver=False)
         started = True
     else:
-        tmp = ray_temp_dir()
-        tmp.mkdir(parents=True, exist_ok=True, mode=0o700)
-        ray.init(num_cpus=jobs, include_dashboard=False, _temp_dir=str(tmp), logging_level="ERROR",
+        ray.init(num_cpus=jobs, include_dashboard=False, _temp_dir=str(ray_folder()), logging_level="ERROR",
                  log_to_driver=False)
         started = True
     if backend == "sqlite":
-        nodes = [n for n in ray.nodes() if n.get("Alive")]
-        if len(nodes) > 1:
+        here = local_addresses(ray)
+        elsewhere = sorted({str(n.get("NodeManagerAddress")) for n in ray.nodes()
+                            if n.get("Alive") and str(n.get("NodeManagerAddress")) not in here})
+        if elsewhere:
             if started:
                 ray.shutdown()
-            raise RollError(f"a SQLite store cannot be written by a Ray cluster of {len(nodes)} nodes "
-                             "(the file is on this machine only): use a PostgreSQL store")
+            raise RollError(f"a SQLite store cannot be written by Ray workers on another host "
+                            f"({', '.join(elsewhere)}; the file is on this machine only): use a PostgreSQL store")
     return started
+
+
+def local_addresses(ray: Any = None) -> set[str]:
+    """This machine's IP addresses: loopback, those its host name resolves to, every
+    interface's IPv4 address (Linux), and the one Ray gives its local node. By hand:
+    the standard library has no list of interfaces' addresses, and psutil is not a
+    dependency of roll's."""
+    import socket
+
+    out = {"127.0.0.1", "::1", "localhost"}
+    for name in {socket.gethostname(), socket.getfqdn()}:
+        try:
+            out.update(str(a[4][0]) for a in socket.getaddrinfo(name, None))
+        except OSError:
+            pass
+    try:
+        import fcntl
+        import struct
+
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            for _, ifname in socket.if_nameindex():
+                try:
+                    packed = fcntl.ioctl(sock.fileno(), 0x8915,  # SIOCGIFADDR
+                                         struct.pack("256s", ifname.encode()[:15]))
+                except OSError:
+                    continue
+                out.add(socket.inet_ntoa(packed[20:24]))
+    except (ImportError, OSError):
+        pass
+    if ray is not None:
+        try:
+            out.add(str(ray.util.get_node_ip_address()))
+        except Exception:  # noqa: BLE001 (an older Ray: the other addresses stand)
+            pass
+    return out
 
 
 def wait_until(pred: Callable[[], bool], timeout: float, step: float = 0.05) -> bool:

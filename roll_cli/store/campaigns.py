@@ -18,7 +18,7 @@ counted as done (:meth:`CampaignPart.campaign_counts`).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
@@ -30,6 +30,7 @@ from roll_cli.core.enums import RunStatus
 from roll_cli.core.errors import StoreError
 from roll_cli.core.records import RunInfo
 from roll_cli.store.base import StoreBase, now
+from roll_cli.store.rows import RunRow
 from roll_cli.store.schema import campaigns, data_values, experiences, runs, tasks
 
 
@@ -67,6 +68,27 @@ class CampaignRow:
         return {"id": self.id, "seed": self.seed, "runs": self.runs, "parameters": self.parameters,
                 "created_at": self.created_at.isoformat(), "done": self.done, "failed": self.failed,
                 "running": self.running, "missing": self.missing}
+
+
+@dataclass(frozen=True, slots=True)
+class CampaignRunRead:
+    """A campaign's complete run read back from the store (:meth:`CampaignPart.campaign_run_lines`).
+
+    Attributes:
+        index: Its campaign index.
+        run: The run row.
+        counts: Per automaton: activations, data values, failed activations.
+        task_count: Its task rows.
+        primitives: Its primitive tasks by name.
+        models: The learned models its plans called (``runs.models``).
+    """
+
+    index: int
+    run: RunRow
+    counts: dict[str, dict[str, int]]
+    task_count: int
+    primitives: dict[str, int]
+    models: list[dict[str, Any]]
 
 
 _FAILED = (RunStatus.FAILED.value, RunStatus.ERROR.value)
@@ -117,14 +139,39 @@ class CampaignPart(StoreBase):
                                    created_at=r.created_at, done=d, failed=f, running=n))
         return out
 
-    def campaign_missing(self, campaign_id: int) -> list[int]:
-        """The indices of a campaign without a complete run, ascending: never begun, or
-        left RUNNING (a killed worker's); what ``roll collect --resume`` runs."""
+    def campaign_missing(self, campaign_id: int) -> list[range]:
+        """The indices of a campaign without a complete run, ascending, as ranges: never
+        begun, or left RUNNING (a killed worker's); what ``roll collect --resume`` runs.
+
+        Ranges, not one int per index: a fresh campaign of ``N`` runs is
+        ``[range(0, N)]``. The complete indices are read in index order, streamed, so the
+        memory is that of the gaps, not of the campaign's size."""
         c = self.campaign(campaign_id)
+        out: list[range] = []
+        start = 0
         with self._read() as conn:
-            done = {int(i) for (i,) in conn.execute(
-                sa.select(runs.c.campaign_index).where(runs.c.campaign_id == c.id, runs.c.status != _RUNNING))}
-        return [i for i in range(c.runs) if i not in done]
+            q = (sa.select(runs.c.campaign_index).where(runs.c.campaign_id == c.id, runs.c.status != _RUNNING)
+                 .order_by(runs.c.campaign_index).execution_options(yield_per=10_000))
+            for (i,) in conn.execute(q):
+                i = int(i)
+                if i > start:
+                    out.append(range(start, min(i, c.runs)))
+                start = max(start, i + 1)
+        if start < c.runs:
+            out.append(range(start, c.runs))
+        return [r for r in out if r]
+
+    def campaign_complete(self, campaign_id: int, indices: Sequence[int]) -> set[int]:
+        """Which of ``indices`` (a chunk's, at most a few hundred) have a complete run."""
+        found: set[int] = set()
+        wanted = sorted({int(i) for i in indices})
+        with self._read() as conn:
+            for k in range(0, len(wanted), 500):  # chunked IN: SQLite's parameter limit
+                found.update(int(i) for (i,) in conn.execute(
+                    sa.select(runs.c.campaign_index).where(runs.c.campaign_id == int(campaign_id),
+                                                           runs.c.status != _RUNNING,
+                                                           runs.c.campaign_index.in_(wanted[k:k + 500]))))
+        return found
 
     def begin_campaign_run(self, campaign_id: int, index: int, info: RunInfo, wall_start: datetime | None = None,
                            *, tick: float | None = None,
@@ -151,6 +198,51 @@ class CampaignPart(StoreBase):
             except sa.exc.IntegrityError:
                 continue  # a concurrent attempt inserted the index first: look again
         raise StoreError(f"store {self.url}: could not begin run {index} of campaign {campaign_id}")
+
+    def campaign_run_lines(self, campaign_id: int, indices: Sequence[int]) -> list[CampaignRunRead]:
+        """The complete runs of these indices (at most a few hundred), read back for a
+        summary: the run row, the activations, data values and failed activations per
+        automaton, the tasks per primitive (a Ray attempt that died after storing runs
+        returned no summary of them)."""
+        from roll_cli.store.runs import _run_row
+
+        wanted = sorted({int(i) for i in indices})
+        out: list[CampaignRunRead] = []
+        with self._read() as conn:
+            for k in range(0, len(wanted), 500):
+                part = wanted[k:k + 500]
+                rows = conn.execute(sa.select(runs).where(runs.c.campaign_id == int(campaign_id),
+                                                          runs.c.status != _RUNNING,
+                                                          runs.c.campaign_index.in_(part))
+                                    .order_by(runs.c.campaign_index)).all()
+                ids = [int(r.id) for r in rows]
+                counts: dict[int, dict[str, dict[str, int]]] = {i: {} for i in ids}
+                n_data = (sa.select(sa.func.count()).select_from(data_values)
+                          .where(data_values.c.experience_id == experiences.c.id).scalar_subquery())
+                for rid, automaton, outcome, n, d in conn.execute(
+                        sa.select(experiences.c.run_id, experiences.c.automaton, experiences.c.outcome,
+                                  sa.func.count(), sa.func.sum(n_data))
+                        .where(experiences.c.run_id.in_(ids))
+                        .group_by(experiences.c.run_id, experiences.c.automaton, experiences.c.outcome)):
+                    c = counts[int(rid)].setdefault(str(automaton), {"activations": 0, "data": 0, "failures": 0})
+                    c["activations"] += int(n)
+                    c["data"] += int(d or 0)
+                    c["failures"] += int(n) if outcome == "failed" else 0
+                prims: dict[int, dict[str, int]] = {i: {} for i in ids}
+                n_tasks: dict[int, int] = dict.fromkeys(ids, 0)
+                for rid, kind, name, n in conn.execute(
+                        sa.select(tasks.c.run_id, tasks.c.kind, tasks.c.name, sa.func.count())
+                        .where(tasks.c.run_id.in_(ids)).group_by(tasks.c.run_id, tasks.c.kind, tasks.c.name)):
+                    n_tasks[int(rid)] += int(n)
+                    if kind == "primitive":
+                        prims[int(rid)][str(name)] = int(n)
+                for r in rows:
+                    i = int(r.id)
+                    n_exp = sum(c["activations"] for c in counts[i].values())
+                    out.append(CampaignRunRead(index=int(r.campaign_index), run=_run_row(r, n_exp), counts=counts[i],
+                                               task_count=n_tasks[i], primitives=prims[i],
+                                               models=[dict(m) for m in r.models or ()]))
+        return out
 
     def run_exists(self, run_id: int) -> bool:
         """Whether a run row with this id exists (an attempt's row may have been replaced)."""

@@ -145,23 +145,26 @@ def test_resume_takes_no_spec_or_plan(tmp_path: Path) -> None:
 
 
 class _FakeRay:
-    """Just enough of ``ray`` for :func:`connect_ray`: a running cluster of ``n`` nodes."""
+    """Just enough of ``ray`` for :func:`connect_ray`: a running cluster whose alive
+    nodes have these addresses (one machine here: another host can only be faked; the
+    real cluster's case is in ``test_ray_hosts.py``)."""
 
-    def __init__(self, n: int) -> None:
-        self.n = n
+    def __init__(self, *addresses: str) -> None:
+        self.addresses = addresses
 
     def is_initialized(self) -> bool:
         return True
 
     def nodes(self) -> list[dict[str, object]]:
-        return [{"Alive": True}] * self.n + [{"Alive": False}]
+        return [{"Alive": True, "NodeManagerAddress": a} for a in self.addresses] + [
+            {"Alive": False, "NodeManagerAddress": "10.255.0.9"}]
 
 
-def test_a_sqlite_store_refuses_a_cluster_of_several_nodes() -> None:
+def test_a_sqlite_store_refuses_ray_workers_on_another_host() -> None:
     from roll_cli.core.errors import RollError
     from roll_cli.stages.campaign import connect_ray
 
-    assert connect_ray(_FakeRay(1), None, 2, "sqlite") is False  # this machine only: workers write the file
-    assert connect_ray(_FakeRay(3), None, 2, "postgresql") is False
-    with pytest.raises(RollError, match="SQLite store cannot be written by a Ray cluster of 3 nodes"):
-        connect_ray(_FakeRay(3), None, 2, "sqlite")
+    assert connect_ray(_FakeRay("127.0.0.1", "127.0.0.1"), None, 2, "sqlite") is False  # two nodes, this machine
+    assert connect_ray(_FakeRay("10.255.0.7"), None, 2, "postgresql") is False
+    with pytest.raises(RollError, match=r"Ray workers on another host \(10\.255\.0\.7; the file"):
+        connect_ray(_FakeRay("10.255.0.7"), None, 2, "sqlite")  # one node, but not here

@@ -33,7 +33,7 @@ def test_a_complete_index_is_not_begun_again(store_url: str) -> None:
         assert s.run_count() == 1
         c = s.campaign(cid)
         assert (c.runs, c.done, c.failed, c.running, c.missing) == (4, 1, 1, 0, 3)
-        assert s.campaign_missing(cid) == [1, 2, 3]
+        assert s.campaign_missing(cid) == [range(1, 4)]
 
 
 def test_the_unique_key_refuses_a_second_row_of_an_index(store_url: str) -> None:
@@ -58,7 +58,7 @@ def test_a_running_row_is_replaced_and_the_old_attempt_writes_nothing(store_url:
         assert dead is not None
         c = s.campaign(cid)
         assert (c.done, c.running, c.missing) == (0, 1, 2)  # RUNNING is never done
-        assert s.campaign_missing(cid) == [0, 1]
+        assert s.campaign_missing(cid) == [range(0, 2)]
         new = s.begin_campaign_run(cid, 0, factory.info(seed=10), datetime.now(UTC))
         assert new is not None and new != dead and not s.run_exists(dead)
         with pytest.raises(StoreError):  # the superseded attempt finishing late
