@@ -5,21 +5,29 @@
 ``navigation_time`` spec (99 navigations, so 99 ``navigation`` activations and one
 ``robot-path`` activation with its pose trace: 100 activations a run), recorded, then
 replayed through ``begin_run``/``finish_run`` with new seeds into a fresh SQLite store of
-100 runs (``--quick``: 20 runs, 2,000 activations). It then writes the whole report
-(``roll_cli.stages.report.write_store_report``, in-process: overview, run list, 100 run
-pages with their timelines, task trees and path charts, the world's map with the path
-for the newest 10 runs, the automata page with its CSV exports, and whatever other pages
-exist) into a fresh directory, three times, and prints the median, min and max wall
-seconds (and the median CPU seconds of the process, which a loaded machine inflates less)
-against the floor (10 s).
+100 runs (``--quick``: 20 runs, 2,000 activations).
+
+It then measures what a user runs: ``roll report --store STORE --out DIR`` as a fresh
+subprocess each time (``python -m roll_cli``: the interpreter's start, every import, the
+whole report: overview, run list, 100 run pages with their timelines, task trees and path
+charts on the world's map, the automata page with its CSV exports, and whatever other pages
+exist), into a fresh directory, :data:`REPS` times. It prints the best and the median wall
+seconds and the CPU seconds of the child (user + system, from ``getrusage``; a loaded
+machine inflates them less than wall time), the floor (10 s) and the ratio of the median
+wall time to it. The first run counts like the others: nothing is warmed up in advance.
+``python -m benchmarks.report_bench`` exits 1 when the median is over the floor.
 """
 
 from __future__ import annotations
 
+import os
+import resource
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from benchmarks import scaling_bench
@@ -28,6 +36,24 @@ RUNS = 100
 NAVS = 99  # navigations a run: 99 navigation activations + 1 robot-path = 100 activations
 FLOOR = 10.0
 REPS = 3
+
+
+@dataclass(frozen=True, slots=True)
+class ReportTimes:
+    """Wall and CPU seconds of each ``roll report`` subprocess."""
+
+    wall: tuple[float, ...]
+    cpu: tuple[float, ...]
+
+    @property
+    def median(self) -> float:
+        """The median wall seconds (what the floor is checked against)."""
+        return statistics.median(self.wall)
+
+    @property
+    def ok(self) -> bool:
+        """The median wall time is under the floor."""
+        return self.median < FLOOR
 
 
 def build(url: str, runs: int) -> int:
@@ -46,10 +72,27 @@ def build(url: str, runs: int) -> int:
         return sum(r.n_experiences for r in st.runs())
 
 
-def main(argv: list[str] | None = None) -> float:
-    """Build the store, write the report ``REPS`` times; print and return the median seconds."""
-    from roll_cli.stages.report import write_store_report
+def roll_report(url: str, out: Path) -> tuple[float, float]:
+    """Run ``roll report --store url --out out`` as a fresh process; its wall and CPU seconds.
 
+    Raises:
+        RuntimeError: it did not exit 0 (with its stderr).
+    """
+    cmd = [sys.executable, "-m", "roll_cli", "report", "--store", url, "--out", str(out)]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False, env={**os.environ, "COLUMNS": "200"})
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if proc.returncode != 0:
+        raise RuntimeError(f"roll report exited {proc.returncode}: {proc.stderr.strip()[-500:]}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
+
+
+def main(argv: list[str] | None = None) -> ReportTimes:
+    """Build the store, run ``roll report`` ``REPS`` times as a subprocess; print and
+    return the times."""
     args = sys.argv[1:] if argv is None else argv
     runs = 20 if "--quick" in args else RUNS
     with tempfile.TemporaryDirectory(prefix="roll-report-bench-") as d:
@@ -57,23 +100,22 @@ def main(argv: list[str] | None = None) -> float:
         t0 = time.perf_counter()
         acts = build(url, runs)
         built = time.perf_counter() - t0
-        secs: list[float] = []
+        wall: list[float] = []
         cpu: list[float] = []
-        files = 0
         for i in range(REPS):
-            out = Path(d) / f"report{i}"
-            t, c = time.perf_counter(), time.process_time()
-            res = write_store_report(url, out)
-            secs.append(time.perf_counter() - t)
-            cpu.append(time.process_time() - c)
-            files = len(res.files)
-        med = statistics.median(secs)
-        ok = "ok" if med < FLOOR else "OVER"
-        print(f"report of {runs} runs, {acts:,} activations ({files} files; store built in {built:.1f} s): "
-              f"median {med:.2f} s (min {min(secs):.2f}, max {max(secs):.2f}; CPU {statistics.median(cpu):.2f} s) "
-              f"over {REPS}; floor < {FLOOR:.0f} s: {ok}", flush=True)
-        return med
+            w, c = roll_report(url, Path(d) / f"report{i}")
+            wall.append(w)
+            cpu.append(c)
+        files = sum(1 for p in (Path(d) / "report0").rglob("*") if p.is_file())
+    times = ReportTimes(tuple(wall), tuple(cpu))
+    med = times.median
+    print(f"roll report of {runs} runs, {acts:,} activations ({files} files; store built in {built:.1f} s), "
+          f"a fresh process each time, {REPS} times:\n"
+          f"  wall: best {min(wall):.2f} s, median {med:.2f} s (max {max(wall):.2f} s)\n"
+          f"  CPU:  best {min(cpu):.2f} s, median {statistics.median(cpu):.2f} s\n"
+          f"  floor < {FLOOR:.0f} s; median / floor = {med / FLOOR:.2f}: {'ok' if times.ok else 'OVER'}", flush=True)
+    return times
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(0 if main().ok else 1)

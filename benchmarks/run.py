@@ -5,8 +5,8 @@ real-time factor and overhead against bare stepping; collection overhead; dispat
 per event; store bulk writes and retrieval on SQLite and PostgreSQL; storage against
 logging everything; the peak memory of exporting and showing 1,000,000 values; the
 costs that should stay flat as a store grows, at 1x, 3x and 9x a base size (``--quick``:
-a smaller base); ``roll report`` of 100 runs and 10,000 activations (floor: 10 s); the
-Figure 7 protocol's wall time.
+a smaller base); ``roll report`` of 100 runs and 10,000 activations, as a fresh process
+(floor: 10 s; exit 1 when it is over); the Figure 7 protocol's wall time.
 """
 
 from __future__ import annotations
@@ -45,9 +45,13 @@ def main() -> None:
     print("\n## Campaigns (executors, PostgreSQL ingest; docs/scale.md)", flush=True)
     campaign_bench.main(["--quick"] if quick else [])
     print("\n## Report (roll report of 100 runs, 10,000 activations)", flush=True)
-    report_bench.main(["--quick"] if quick else [])
+    report = report_bench.main(["--quick"] if quick else [])
     print(flush=True)
     pipeline_bench.main(figure7=not quick)
+    if not report.ok:  # a missed floor is a failure, not a line to overlook
+        print(f"\nroll report: median {report.median:.2f} s is OVER the floor of {report_bench.FLOOR:.0f} s",
+              flush=True)
+        sys.exit(1)
 
 
 if __name__ == "__main__":

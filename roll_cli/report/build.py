@@ -14,11 +14,18 @@ holds for it as a whole:
   (all of them, before the first is moved), the manifest written, and each staged file
   flushed to disk and renamed into place. A page that fails or a refusal leaves ``DIR``
   as it was (and removes a ``DIR`` this call created).
+* One report at a time writes into ``DIR``: each holds an exclusive ``fcntl.flock`` on
+  ``DIR/.roll-report.lock`` for its whole write (the file stays, empty of meaning, so
+  that no two processes ever lock different files of one name); a second, concurrent
+  ``roll report`` into ``DIR`` refuses with one line. Each staging directory is locked
+  too (its marker file), and a staging directory is removed as stale only when its lock
+  is free: never one that another report is still writing.
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import importlib
 import json
 import os
@@ -43,6 +50,9 @@ MANIFEST_VERSION = 1
 #: The prefix of the staging directory (and the marker file inside it).
 STAGING_PREFIX = ".roll-report-staging-"
 _STAGING_MARK = ".roll-staging"
+#: The lock file a report holds for its whole write.
+LOCK = ".roll-report.lock"
+_LOCK_TEXT = b"roll report lock (held while a report is written here)\n"
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,7 +143,7 @@ def preflight(out: Path, policy: OutputPolicy) -> set[str]:
         return set()
     old = read_manifest(out)
     if old is None:
-        others = [e for e in os.listdir(out) if not _stale_staging(out / e)]
+        others = [e for e in os.listdir(out) if not _stale_staging(out / e) and not _our_lock(out / e)]
         if others:
             raise OutputError(f"refusing to write the report in {out}: it is a non-empty directory that is not a "
                               "roll report (choose a new or empty directory; --force does not change this)")
@@ -145,8 +155,71 @@ def preflight(out: Path, policy: OutputPolicy) -> set[str]:
 
 
 def _stale_staging(p: Path) -> bool:
-    """A staging directory a killed report left behind (ours: it has our marker)."""
+    """A staging directory of a report (ours: it has our marker), live or left behind."""
     return p.name.startswith(STAGING_PREFIX) and p.is_dir() and not p.is_symlink() and (p / _STAGING_MARK).is_file()
+
+
+def _our_lock(p: Path) -> bool:
+    """The report lock file (ours: a regular file holding nothing but our text)."""
+    try:
+        return (p.name == LOCK and not p.is_symlink() and p.is_file() and p.stat().st_size <= len(_LOCK_TEXT)
+                and p.read_bytes() in (b"", _LOCK_TEXT))
+    except OSError:
+        return False
+
+
+def _try_flock(path: Path, *, create: bool) -> int | None:
+    """An open descriptor of ``path`` with an exclusive lock, ``None`` when another
+    process holds it (or it cannot be opened)."""
+    flags = os.O_RDWR | os.O_NOFOLLOW | (os.O_CREAT if create else 0)
+    try:
+        fd = os.open(path, flags, 0o644)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def _lock_report_dir(out: Path) -> int:
+    """Lock ``out`` for this report (see the module's rule); returns the lock's descriptor.
+
+    Raises:
+        OutputError: Another report holds the lock; the lock file is not ours.
+    """
+    path = out / LOCK
+    if os.path.lexists(path) and not _our_lock(path):
+        raise OutputError(f"refusing to write the report in {out}: {path} is not roll report's lock file")
+    fd = _try_flock(path, create=True)
+    if fd is None:
+        raise OutputError(f"another roll report is writing {out}")
+    if os.fstat(fd).st_size == 0:
+        os.write(fd, _LOCK_TEXT)
+    return fd
+
+
+def _unlock(fd: int) -> None:
+    with contextlib.suppress(OSError):
+        fcntl.flock(fd, fcntl.LOCK_UN)
+    os.close(fd)
+
+
+def _remove_stale_staging(out: Path) -> None:
+    """Remove the staging directories no report is writing (their lock is free)."""
+    for e in os.listdir(out):
+        p = out / e
+        if not _stale_staging(p):
+            continue
+        fd = _try_flock(p / _STAGING_MARK, create=False)
+        if fd is None:
+            continue  # another report is writing it (or it cannot be opened): left alone
+        try:
+            shutil.rmtree(p, ignore_errors=True)
+        finally:
+            _unlock(fd)
 
 
 def write_report(store: ExperienceStore, out: Path, *, policy: OutputPolicy,
@@ -165,14 +238,45 @@ def write_report(store: ExperienceStore, out: Path, *, policy: OutputPolicy,
     """
     t0 = time.perf_counter()
     out = Path(os.path.abspath(Path(out).expanduser()))
-    old = preflight(out, policy)
+    preflight(out, policy)
     made = _missing_dirs(out)
     out.mkdir(parents=True, exist_ok=True)
-    for e in os.listdir(out):
-        if _stale_staging(out / e):
-            shutil.rmtree(out / e, ignore_errors=True)
-    staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out))
-    (staging / _STAGING_MARK).write_text("roll report staging directory\n", encoding="utf-8")
+    try:
+        lock = _lock_report_dir(out)
+    except BaseException:
+        _remove_made(out, made)
+        raise
+    try:
+        return _write_locked(store, out, policy, figure7_dir, run_limit, made, t0)
+    finally:
+        _unlock(lock)
+
+
+def _remove_made(out: Path, made: list[Path]) -> None:
+    """Remove the directories this call made (and its lock file in ``out``), if nothing
+    else is in them."""
+    if made:
+        with contextlib.suppress(OSError):
+            if sorted(os.listdir(out)) == [LOCK]:
+                (out / LOCK).unlink()
+    for d in made:
+        with contextlib.suppress(OSError):
+            d.rmdir()
+
+
+def _write_locked(store: ExperienceStore, out: Path, policy: OutputPolicy, figure7_dir: Path | None,
+                  run_limit: int | None, made: list[Path], t0: float) -> ReportResult:
+    """:func:`write_report` with ``out`` locked."""
+    try:
+        old = preflight(out, policy)  # again, under the lock: another report may have finished meanwhile
+        _remove_stale_staging(out)
+        staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out))
+    except BaseException:
+        _remove_made(out, made)
+        raise
+    mark = staging / _STAGING_MARK
+    mark.write_text("roll report staging directory\n", encoding="utf-8")
+    mark_fd = _try_flock(mark, create=False)  # held while this report writes here
     try:
         ctx = ReportContext(store=store, out=out, policy=policy, figure7_dir=figure7_dir, nav=[], staging=staging)
         ctx.cache["run_limit"] = run_limit
@@ -186,10 +290,11 @@ def write_report(store: ExperienceStore, out: Path, *, policy: OutputPolicy,
         removed = _commit(ctx, written, old, policy)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
-        for d in made:  # the directories this call made, if nothing else is in them
-            with contextlib.suppress(OSError):
-                d.rmdir()
+        _remove_made(out, made)
         raise
+    finally:
+        if mark_fd is not None:
+            _unlock(mark_fd)
     shutil.rmtree(staging, ignore_errors=True)
     skipped = tuple(n for n in _all_modules() if n not in {m for m, _p in available})
     counts = {k: int(v) for k, v in ctx.cache.get("counts", {}).items()}

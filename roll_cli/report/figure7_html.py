@@ -373,20 +373,62 @@ def render_figure7_html(view: Figure7View) -> str:
     return env.get_template("figure7_standalone.html.j2").render(css=markupsafe.Markup(css), **values)
 
 
+#: The marker in the head of every ``report.html`` roll writes (``figure7_standalone.html.j2``):
+#: under ``--force`` only a file that carries it is replaced.
+GENERATOR_MARK = '<meta name="generator" content="roll experiment figure7">'
+#: How much of an existing ``report.html`` is read to find the marker (it is in the head).
+_MARK_BYTES = 4096
+
+
+def is_roll_figure7_html(path: Path) -> bool:
+    """Whether ``path`` is a ``report.html`` roll wrote: a regular file whose first
+    :data:`_MARK_BYTES` bytes carry :data:`GENERATOR_MARK` (only they are read)."""
+    try:
+        if path.is_symlink() or not path.is_file():
+            return False
+        with open(path, "rb") as fh:
+            head = fh.read(_MARK_BYTES)
+    except OSError:
+        return False
+    return GENERATOR_MARK in head.decode("utf-8", errors="replace")
+
+
+def check_figure7_html(target: Path, policy: OutputPolicy) -> Path:
+    """Check that ``target`` (an experiment's ``report.html``) may be written: it is new,
+    or ``policy.force`` is given and roll wrote it (it carries :data:`GENERATOR_MARK`, as
+    the MCAP export checks its header). Returns the checked path.
+
+    Raises:
+        OutputError: it exists without ``force``; it exists and roll did not write it
+            (``--force`` or not); it may not be written (the store, a directory, ...).
+    """
+    import os
+
+    from roll_cli.core.outputs import OutputError, check_output
+
+    path = check_output(Path(target), policy, what="result file")
+    if os.path.lexists(path) and not is_roll_figure7_html(path):
+        raise OutputError(f"refusing to overwrite {path}: it is not a report.html roll wrote "
+                          "(--force replaces only those; move it away or choose another --out)")
+    return path
+
+
 def write_figure7_html(figure7_dir: Path, policy: OutputPolicy) -> Path:
     """Write ``figure7_dir/report.html`` beside ``report.md``: the same content as the
     report's Figure 7 page, self-contained (see :func:`render_figure7_html`). Written
-    atomically under ``policy`` (an existing ``report.html`` only with ``force``).
+    atomically under ``policy`` (an existing ``report.html`` only with ``force``, and only
+    one roll wrote).
 
     Returns:
         The file written.
 
     Raises:
         Figure7DirError: the directory is not an experiment's output.
-        OutputError: ``report.html`` exists (without ``force``) or must not be written.
+        OutputError: ``report.html`` exists (without ``force``; with it, when roll did not
+            write it: :func:`check_figure7_html`) or must not be written.
     """
-    from roll_cli.core.outputs import check_output, write_text
+    from roll_cli.core.outputs import write_text
 
-    target = check_output(Path(figure7_dir) / REPORT_HTML, policy, what="result file")
+    target = check_figure7_html(Path(figure7_dir) / REPORT_HTML, policy)
     html = render_figure7_html(read_figure7(figure7_dir))
     return write_text(target, html, policy, what="result file", checked=True)

@@ -300,8 +300,10 @@ def _replace_seed_store(db: Path) -> None:
 def check_figure7_outputs(seeds: Sequence[int], out: Path, *, force: bool) -> None:
     """Refuse (exit 2, before any work) when ``out`` already holds results and ``force``
     is not given, or holds something in their place that is not a roll store or a
-    regular file (:mod:`roll_cli.core.outputs`)."""
+    regular file (:mod:`roll_cli.core.outputs`), or a ``report.html`` roll did not write
+    (``--force`` or not: :func:`roll_cli.report.figure7_html.check_figure7_html`)."""
     from roll_cli.core.outputs import OutputError, OutputPolicy, check_outputs
+    from roll_cli.report.figure7_html import check_figure7_html
     from roll_cli.store.engine import inspect_sqlite_file
 
     if out.exists() and not out.is_dir():
@@ -310,6 +312,7 @@ def check_figure7_outputs(seeds: Sequence[int], out: Path, *, force: bool) -> No
     check_outputs([out / "figure7.csv", out / "figure7.png", out / "report.md", out / "report.html",
                    out / SECOND_READING_CSV], policy,
                   what="result file")
+    check_figure7_html(out / "report.html", policy)
     for s in seeds:
         db = seed_store(out, s)
         check_outputs([db], policy, what="seed store")

@@ -250,10 +250,10 @@ def _kind(v: Any) -> str:
 def gather(s: ExperienceStore, run: RunRow, *, all_fluents: bool = False) -> tuple[_Messages, str | None]:
     """Read one run's tasks, activations and data from the store as MCAP messages.
 
-    Returns the messages and where the robot pose came from. Reads: the run's task tree,
-    its activation counts by automaton, each such automaton's spec versions, and the run's
-    activations of each version with their data (the store has no read of a run's
-    activations across automata; see :func:`_run_experiences`).
+    Returns the messages and where the robot pose came from. Reads: the run's task tree
+    and every activation of the run with its data, whatever spec version recorded it (one
+    read, :meth:`~roll_cli.store.ExperienceStore.run_experiences`; see
+    :func:`_run_experiences`).
 
     Raises:
         RollError: ``all_fluents`` for a run not recorded with ``--record-all``.
@@ -445,7 +445,9 @@ def export_run(s: ExperienceStore, run_id: int, out: str | Path, policy: OutputP
 
     Raises:
         StoreError: No such run.
-        RollError: ``all_fluents`` for a run without ``--record-all``.
+        RollError: The run is incomplete (cut off, e.g. killed, or still running: it has no
+            tasks or activations stored; an empty file would look like a run that did
+            nothing); ``all_fluents`` for a run without ``--record-all``.
         OutputError: ``out`` may not be written.
     """
     from roll_cli import __version__
@@ -456,6 +458,10 @@ def export_run(s: ExperienceStore, run_id: int, out: str | Path, policy: OutputP
         raise OutputError(f"refusing to overwrite {path}: it is not an MCAP file roll wrote "
                           "(--force replaces only those; choose another file)")
     run = s.run(int(run_id))  # StoreError "no run N" before anything is written
+    if run.incomplete:  # nothing to export: a run's tasks and activations are committed when it finishes
+        raise RollError(f"run {run.id} is incomplete (status {run.status}: it was cut off, or is still running); "
+                        "the store commits a run's tasks and activations only when it finishes, so it has "
+                        "nothing to export")
     msgs, pose_source = gather(s, run, all_fluents=all_fluents)
     with atomic_open(path, policy, mode="wb", what="MCAP file", checked=True) as fh:
         counts = write_mcap(fh, msgs, run, pose_source=pose_source, library=f"{LIBRARY} {__version__}")

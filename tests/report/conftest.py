@@ -6,7 +6,8 @@ Chromium or Playwright is missing, and fail instead when ``ROLL_REQUIRE_BROWSER=
 
 ``page`` gives an :class:`OpenedPage`: open a generated file, then assert no console errors and no failed
 requests, and save 1280x800 screenshots (one per name, kept under pytest's tmp dir; the paths are listed at the
-end of the session) that are checked not to be blank.
+end of the session) that are checked not to be blank: below the nav bar, enough distinct colours and enough pixels
+that are not the background (:func:`_content`).
 """
 
 from __future__ import annotations
@@ -74,6 +75,9 @@ class OpenedPage:
         self._why: list[str] = []  # one line per failed request, in the same order, for assert_clean's message
         self._shots = shots
         self._saved = saved
+        self._inflight: set[Request] = set()
+        page.on("request", self._inflight.add)
+        page.on("requestfinished", self._inflight.discard)
         page.on("console", self._on_console)
         page.on("pageerror", self._on_page_error)
         page.on("requestfailed", self._on_request_failed)
@@ -93,6 +97,7 @@ class OpenedPage:
         self._why.append(f"{url}: {why}")
 
     def _on_request_failed(self, request: Request) -> None:
+        self._inflight.discard(request)
         self._fail(request.url, request.failure or "failed")
 
     def _on_response(self, response: Response) -> None:
@@ -112,10 +117,29 @@ class OpenedPage:
 
         self.page.route("**/*", handle)
 
-    def open(self, path: Path) -> None:
-        """Go to ``path`` (a local file) and wait for the load event and for the network to go idle."""
+    def open(self, path: Path, *, timeout: float = 30.0) -> None:
+        """Go to ``path`` (a local file), wait for the load event and then until no request
+        has been in flight for 0.5 s (every request the page made finished or failed).
+
+        The requests are counted here, from Playwright's request events, rather than with
+        ``wait_for_load_state("networkidle")``: Chromium's own network-idle signal never comes
+        for a page whose plotly chart has a layout image (the map under a run's path), though
+        every request of it has finished."""
+        import time
+
         self.page.goto(Path(path).resolve().as_uri(), wait_until="load")
-        self.page.wait_for_load_state("networkidle")
+        deadline = time.monotonic() + timeout
+        quiet_since = time.monotonic()
+        while True:
+            self.page.wait_for_timeout(100)  # lets Playwright deliver the page's events
+            now = time.monotonic()
+            if self._inflight:
+                quiet_since = now
+            elif now - quiet_since >= 0.5:
+                return
+            if now > deadline:
+                pending = ", ".join(sorted(r.url for r in self._inflight))
+                raise AssertionError(f"requests still in flight after {timeout:g} s: {pending}")
 
     def assert_clean(self) -> None:
         """No console errors, no page errors, no failed requests (else one assertion listing them all)."""
@@ -130,23 +154,39 @@ class OpenedPage:
             raise ValueError(f"screenshot name must be a plain file stem, got {name!r}")
         out = self._shots / f"{name}.png"
         self.page.screenshot(path=str(out), full_page=False)
-        colours, size = _colour_count(out)
+        colours, content, size = _content(out)
         assert size == (WIDTH, HEIGHT), f"{out}: screenshot is {size}, not 1280x800"
-        assert colours > 1, f"{out}: screenshot is blank (one colour over all {size[0]}x{size[1]} pixels)"
+        assert colours >= MIN_COLOURS and content >= MIN_CONTENT, (
+            f"{out}: screenshot is blank below the top {NAV_PX} px (the nav bar): {colours} distinct colour(s), "
+            f"{content:.2%} of the pixels not the background (not blank: at least {MIN_COLOURS} colours and "
+            f"{MIN_CONTENT:.0%})")
         if out not in self._saved:
             self._saved.append(out)
         return out
 
 
-def _colour_count(png: Path) -> tuple[int, tuple[int, int]]:
-    """The number of distinct colours in ``png`` (counting stops at 2: that is all the blank check needs)."""
+#: The top of a screenshot left out of the blank check: the report's nav bar (about 45 px at 1280 px wide).
+NAV_PX = 64
+#: Not blank: at least this many distinct colours below the nav bar (text alone, anti-aliased, has dozens) ...
+MIN_COLOURS = 8
+#: ... and at least this fraction of the pixels below it not the background colour (its most common one).
+MIN_CONTENT = 0.01
+
+
+def _content(png: Path) -> tuple[int, float, tuple[int, int]]:
+    """How much is drawn in ``png`` below the top :data:`NAV_PX` rows: its distinct colours, and the fraction of
+    its pixels that are not the background (the most common colour); and the image's size. A nav bar over a white
+    page has colours, but nothing below it."""
     from PIL import Image  # pillow: a dependency of matplotlib
 
     with Image.open(png) as im:
         rgb = im.convert("RGB")
-        # every channel's min equals its max: the whole image is one colour
-        one = all(lo == hi for lo, hi in rgb.getextrema())
-        return (1 if one else 2), rgb.size
+        w, h = rgb.size
+        body = rgb.crop((0, min(NAV_PX, h - 1), w, h))
+        n = body.size[0] * body.size[1]
+        colours = body.getcolors(maxcolors=n) or []  # every (count, colour): at most n of them
+        background = max(colours)[0] if colours else n
+        return len(colours), 1.0 - background / n, rgb.size
 
 
 @pytest.fixture

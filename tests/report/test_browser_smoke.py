@@ -96,6 +96,20 @@ def test_blank_screenshot_is_caught(page: OpenedPage, tmp_path: Path) -> None:
     page.assert_clean()  # an empty page is clean; it is only blank
     with pytest.raises(AssertionError, match="blank"):
         page.screenshot("smoke-blank")
+    body = _write(tmp_path, "body.html", "<style>body{margin:0}</style>" + GOOD_BODY.format(png=_png_data_uri()))
+    page.open(body)
+    page.screenshot("smoke-content")  # the same check passes a page with content below the top
+
+
+def test_a_page_with_only_a_nav_bar_is_blank(page: OpenedPage, tmp_path: Path) -> None:
+    """F8: a nav bar over a white page has two colours and more, but nothing below it: blank."""
+    nav = ("<nav style='margin:0;padding:12px 24px;background:#243b53;font:15px sans-serif'>"
+           + " ".join(f"<a style='color:#fff' href='#'>page {i}</a>" for i in range(8)) + "</nav>")
+    html = _write(tmp_path, "nav-only.html", nav)
+    page.open(html)
+    page.assert_clean()
+    with pytest.raises(AssertionError, match="blank below the top"):
+        page.screenshot("smoke-nav-only")
 
 
 def test_screenshot_name_stays_in_its_directory(page: OpenedPage, tmp_path: Path) -> None:

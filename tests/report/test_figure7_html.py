@@ -103,8 +103,49 @@ def test_an_existing_report_html_is_kept_without_force(tmp_path: Path) -> None:
     assert (d / "report.html").read_text() == "mine"
     assert sorted(p.name for p in d.iterdir()) == ["figure7.csv", "figure7.png", "report.html", "report.md",
                                                    "second-reading.csv"]  # no temporary file left
-    write_figure7_html(d, OutputPolicy(force=True))
+    # --force replaces only a report.html roll wrote (F3): this one is the user's
+    with pytest.raises(OutputError, match="not a report.html roll wrote"):
+        write_figure7_html(d, OutputPolicy(force=True))
+    assert (d / "report.html").read_text() == "mine"
+    (d / "report.html").unlink()
+    write_figure7_html(d, OutputPolicy())
+    first = (d / "report.html").read_text()
+    assert first.startswith("<!DOCTYPE html>")
+    (d / "report.md").write_text((d / "report.md").read_text() + "\n")  # changed results ...
+    write_figure7_html(d, OutputPolicy(force=True))  # ... and roll's own report.html is replaced
     assert (d / "report.html").read_text().startswith("<!DOCTYPE html>")
+    assert sorted(p.name for p in d.iterdir()) == ["figure7.csv", "figure7.png", "report.html", "report.md",
+                                                   "second-reading.csv"]
+
+
+def test_experiment_force_refuses_a_report_html_roll_did_not_write_before_it_runs(tmp_path: Path) -> None:
+    """F3: ``roll experiment figure7 --force`` with someone's report.html in --out is one line, exit 2,
+    before any seed runs (no seed store appears); roll's own report.html passes the check."""
+    import os
+    import subprocess
+    import sys
+
+    from roll_cli.stages.experiment import check_figure7_outputs
+
+    d = tmp_path / "out"
+    d.mkdir()
+    (d / "report.html").write_text("<!DOCTYPE html><title>my notes</title>\n")
+    cmd = [sys.executable, "-m", "roll_cli", "experiment", "figure7", "--out", str(d), "--force",
+           "--seeds", "1", "--iterations", "2", "--switch-at", "1"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=tmp_path,
+                          env={**os.environ, "COLUMNS": "300", "PYTHONPATH": str(Path(__file__).resolve().parents[2])})
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: refusing to overwrite") and "roll wrote" in lines[0]
+    assert sorted(p.name for p in d.iterdir()) == ["report.html"]  # nothing ran, nothing written
+    assert (d / "report.html").read_text() == "<!DOCTYPE html><title>my notes</title>\n"
+    with pytest.raises(OutputError, match="not a report.html roll wrote"):
+        check_figure7_outputs([1], d, force=True)
+    mine = write_dir(tmp_path / "f7")
+    write_figure7_html(mine, OutputPolicy())
+    check_figure7_outputs([1], mine, force=True)  # roll's own: --force may replace it
+    with pytest.raises(OutputError, match="exists"):
+        check_figure7_outputs([1], mine, force=False)
 
 
 def test_a_directory_that_is_not_an_experiments_is_refused(tmp_path: Path) -> None:

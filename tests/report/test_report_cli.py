@@ -59,7 +59,7 @@ def test_writes_a_report_and_json(store: str, tmp_path: Path) -> None:
     assert doc["index"] == str(out / "index.html") and doc["counts"]["runs"] == 3
     assert {"overview", "runs", "automata"} <= set(doc["pages"])
     manifest = json.loads((out / ".roll-report.json").read_text())
-    on_disk = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()} - {".roll-report.json"}
+    on_disk = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()} - {".roll-report.json", ".roll-report.lock"}
     assert set(manifest["files"]) == on_disk
     assert doc["files"] == len(on_disk) + 1
     assert {"index.html", "runs.html", "automata.html", "assets/plotly.min.js", "assets/report.css"} <= on_disk
@@ -136,8 +136,11 @@ def test_force_replaces_only_its_own_files(store: str, tmp_path: Path) -> None:
     # a smaller report removes the pages of the previous one it no longer has, nothing else
     res = _roll("report", "--store", store, "--out", str(out), "--force", "--runs", "1", "--json")
     assert res.exit_code == 0
-    assert sorted(json.loads(res.stdout)["removed"]) == sorted(["runs/1.html", "runs/1-map.png", "runs/2.html",
-                                                                "runs/2-map.png"])
+    from roll_cli.report.context import slug
+
+    # run 3's world cannot be drawn, so the kitchen's map (drawn once, under runs 1 and 2) goes too
+    assert sorted(json.loads(res.stdout)["removed"]) == sorted(["runs/1.html", "runs/2.html",
+                                                                f"assets/map-{slug('kitchen', 'w')}.png"])
     assert sorted(p.name for p in (out / "runs").glob("*.html")) == ["3.html"]
     assert (out / "mine.txt").read_text() == "mine"
     assert "mine.txt" not in json.loads((out / ".roll-report.json").read_text())["files"]
@@ -204,8 +207,8 @@ def test_a_run_page_names_the_learned_models_its_plan_called(tmp_path: Path) -> 
                              "calls": 2}]
     with open_store(url) as st:
         rid = st.begin_run(info)
-        st.finish_run(rid, RunSummary(info=info, status=RunStatus.SUCCEEDED, sim_time=2.0, ticks=20, tasks=()), [],
-                      models=models)
+        st.finish_run(rid, RunSummary(info=info, status=RunStatus.SUCCEEDED, sim_time=2.0, ticks=20, tasks=(),
+                                      models=tuple(models)), [])
         stored = st.run_models(rid)
     assert stored == models
     out = tmp_path / "rep"
@@ -216,3 +219,75 @@ def test_a_run_page_names_the_learned_models_its_plan_called(tmp_path: Path) -> 
     rows = re.findall(r"<tr><td>(.*?)</td><td>(.*?)</td><td data-value=\"(\d+)\">(?:.*?)</td><td>(.*?)</td>", table)
     assert [(f, m, int(v), c) for f, m, v, c in rows] == [(x["function"], x["model"], x["version"], x["chosen"])
                                                           for x in models]
+
+
+_SLOW_WRITER = """
+import sys, time
+from pathlib import Path
+from roll_cli.report.pages import overview
+from roll_cli.stages.report import write_store_report
+
+write = overview.PAGE.write
+
+
+def slow(ctx):
+    Path(sys.argv[3]).write_text("writing")
+    deadline = time.monotonic() + 120
+    while not Path(sys.argv[4]).exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return write(ctx)
+
+
+overview.PAGE.write = slow
+res = write_store_report(sys.argv[1], sys.argv[2])
+print(len(res.files))
+"""
+
+
+def test_a_second_concurrent_report_into_the_same_directory_refuses_and_the_first_completes(
+        store: str, tmp_path: Path) -> None:
+    """F4: two processes. The first is held in the middle of its write (its staging directory exists); a second
+    ``roll report`` into the same directory refuses with one line, exit 2, and touches nothing; the first then
+    completes a whole report. A staging directory no report holds is removed by the next report."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "COLUMNS": "300"}
+    out = tmp_path / "rep"
+    started, go = tmp_path / "started", tmp_path / "go"
+    first = subprocess.Popen([sys.executable, "-c", _SLOW_WRITER, store, str(out), str(started), str(go)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        for _ in range(1200):
+            if started.exists() or first.poll() is not None:
+                break
+            time.sleep(0.05)
+        assert started.exists(), first.communicate()[1]
+        staging = [p for p in out.iterdir() if p.name.startswith(".roll-report-staging-")]
+        assert len(staging) == 1
+        before = _digest(out)
+        for force in ((), ("--force",)):
+            second = subprocess.run([sys.executable, "-m", "roll_cli", "report", "--store", store, "--out", str(out),
+                                     *force], capture_output=True, text=True, env=env, check=False)
+            assert second.returncode == 2, second.stderr
+            assert second.stderr.strip().splitlines() == [f"error: another roll report is writing {out}"]
+            assert staging[0].is_dir() and _digest(out) == before  # the first report's files are untouched
+        go.write_text("go")
+        stdout, stderr = first.communicate(timeout=300)
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    assert first.returncode == 0, stderr
+    manifest = json.loads((out / ".roll-report.json").read_text())
+    assert int(stdout.strip()) == len(manifest["files"]) + 1 and (out / "index.html").is_file()
+    assert all((out / f).is_file() for f in manifest["files"])
+    assert not [p for p in out.iterdir() if p.name.startswith(".roll-report-staging-")]
+    # a staging directory a killed report left (its lock is free) is removed by the next report
+    left = out / ".roll-report-staging-killed"
+    left.mkdir()
+    (left / ".roll-staging").write_text("roll report staging directory\n")
+    assert _roll("report", "--store", store, "--out", str(out), "--force").exit_code == 0
+    assert not left.exists()

@@ -42,6 +42,7 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     assert str(failed.summary.status) == "failed"
     run_campaign(CampaignParams(specs=(str(SPEC),), plan_file=str(PLAN), plan_name=None, world=None,
                                 args={"n": 3}, seed=1, runs=2), url)  # what `roll collect` does
+    run(PLAN, url, args={"n": 1}, seed=5)  # a sixth run: the first one is not among the newest five
     out = d / "report"
     res = write_store_report(url, out)
     return {"url": url, "out": out, "result": res, "failed_run": failed.run_id}
@@ -83,7 +84,7 @@ def test_overview_numbers_match_the_store(built: dict[str, Any], page: OpenedPag
     page.assert_clean()
     _assert_rendered(page)
     p = page.page
-    assert p.get_attribute('[data-roll-total="runs"]', "data-value") == str(len(runs)) == "5"
+    assert p.get_attribute('[data-roll-total="runs"]', "data-value") == str(len(runs)) == "6"
     acts = sum(r.n_experiences for r in runs)
     assert p.get_attribute('[data-roll-total="activations"]', "data-value") == str(acts)
     # success rates per plan and world
@@ -91,12 +92,12 @@ def test_overview_numbers_match_the_store(built: dict[str, Any], page: OpenedPag
     assert len(rows) == 1
     plan, world, n, ok, bad, err, inc, rate = rows[0]
     assert (plan, world) == ("random-navigation", "kitchen")
-    assert int(n) == 5 and int(ok) == sum(1 for r in runs if str(r.status) == "succeeded") == 4
+    assert int(n) == 6 and int(ok) == sum(1 for r in runs if str(r.status) == "succeeded") == 5
     assert int(bad) == 1 and int(err) == 0 and int(inc) == 0
-    assert float(rate) == pytest.approx(4 / 5)
+    assert float(rate) == pytest.approx(5 / 6)
     # which command made each run
     assert {c.replace("roll ", ""): int(v) for c, v in _table(page, "commands")} == \
-        dict(Counter(r.command for r in runs)) == {"run": 3, "collect": 2}
+        dict(Counter(r.command for r in runs)) == {"run": 4, "collect": 2}
     # the campaign
     camp = _table(page, "campaigns")
     assert [int(camp[0][0]), int(camp[0][3]), int(camp[0][4])] == [campaigns[0].id, 2, 2]
@@ -201,12 +202,80 @@ def test_driven_path_is_the_trace_and_a_run_without_one_shows_only_end_poses(bui
     line = p.evaluate(f"""() => document.getElementById('path-{traced.id}').data
         .filter(t => t.mode === 'lines').map(t => t.x.map((x, i) => [x, t.y[i]]))""")
     assert len(line) == 1 and line[0] == [list(xy) for xy in track]
-    assert p.locator("img.roll-img").count() == 1  # the world's map with the path
+    assert p.locator("img.roll-img").count() == 0  # no map beside the chart: the map is under the path
     page.open(built["out"] / "runs" / f"{untraced.id}.html")
     page.assert_clean()
     modes = p.evaluate(f"() => document.getElementById('path-{untraced.id}').data.map(t => [t.mode, t.x.length])")
     assert modes == [["markers+text", 2]]  # two navigations, no line between them
     assert "no trace" in p.inner_text("body")
+
+
+def _kitchen_extents() -> tuple[float, float, float, float]:
+    """The kitchen's map extents as the world's own drawer sets them (its axes limits)."""
+    from roll_cli.world.kitchen.layout import find_world_files, load_layout
+    from roll_cli.world.kitchen.render import draw_map
+
+    (layout,) = find_world_files("kitchen")
+    ax = draw_map(load_layout(layout)).axes[0]
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    return x0, x1, y0, y1
+
+
+def test_an_old_run_is_drawn_on_the_world_map(built: dict[str, Any], page: OpenedPage) -> None:
+    """F1: the oldest run (not among the newest five) has the world's map under its path
+    chart, at the world's metric extents, and the map's pixels are where the metres are."""
+    from PIL import Image
+
+    from roll_cli.world.kitchen.layout import find_world_files, load_layout
+
+    st = _open_store(built["url"])
+    try:
+        runs = st.runs()
+        old = runs[-1]
+        assert old.id not in {r.id for r in runs[:5]}
+        track = st.pose_track(old.id, ["robot-path"])
+        (layout,) = find_world_files(old.world)
+    finally:
+        st.close()
+    assert len(track) > 2
+    x0, x1, y0, y1 = _kitchen_extents()
+    page.block_network()
+    page.open(built["out"] / "runs" / f"{old.id}.html")
+    page.assert_clean()
+    _assert_rendered(page)
+    p = page.page
+    fig = p.evaluate(f"""() => {{ const gd = document.getElementById('path-{old.id}');
+        return {{images: gd.layout.images, lines: gd.data.filter(t => t.mode === 'lines')
+                 .map(t => t.x.map((x, i) => [x, t.y[i]]))}}; }}""")
+    assert len(fig["images"]) == 1
+    img = fig["images"][0]
+    assert (img["x"], img["y"]) == (pytest.approx(x0), pytest.approx(y1))
+    assert (img["sizex"], img["sizey"]) == (pytest.approx(x1 - x0), pytest.approx(y1 - y0))
+    assert (img["xref"], img["yref"], img["layer"]) == ("x", "y", "below")
+    assert fig["lines"] == [[list(xy) for xy in track]]
+    # plotly drew it, and the file loaded from file:// with the network blocked
+    href = p.get_attribute(f"#path-{old.id} svg image", "href")
+    assert href == img["source"] and href.startswith("../assets/map-") and href.endswith(".png")
+    size = p.evaluate("""src => new Promise(ok => { const i = new Image(); i.onload = () => ok([i.naturalWidth,
+        i.naturalHeight]); i.onerror = () => ok(null); i.src = src; })""", href)
+    assert size is not None and size[0] > 300
+    # pixel <-> metre: square pixels, a wall pixel is the wall's grey, outside the room is white
+    with Image.open((built["out"] / "runs" / href).resolve()) as im:
+        rgb = im.convert("RGB")
+        w, h = rgb.size
+        assert [w, h] == size
+        assert w / h == pytest.approx((x1 - x0) / (y1 - y0), rel=0.01)
+        room = load_layout(layout).room
+
+        def at(x: float, y: float) -> tuple[int, int, int]:
+            return rgb.getpixel((int((x - x0) / (x1 - x0) * w), int((y1 - y) / (y1 - y0) * h)))
+
+        t = room.wall_thickness
+        assert all(abs(c - 77) <= 3 for c in at(room.width + t / 2, room.depth / 2))  # the east wall
+        assert all(abs(c - 77) <= 3 for c in at(room.width / 2, room.depth + t / 2))  # the north wall
+        assert at(x0 + 0.1, y0 + 0.1) == (255, 255, 255)  # outside the walls
+    p.locator(f"#path-{old.id}").scroll_into_view_if_needed()
+    page.screenshot("run-old-on-map")  # the path on the map, for a person to look at
 
 
 def test_automata_page_counts_and_export(built: dict[str, Any], page: OpenedPage) -> None:
@@ -222,7 +291,7 @@ def test_automata_page_counts_and_export(built: dict[str, Any], page: OpenedPage
     _assert_rendered(page)
     rows = _table(page, "automata")
     assert {r[0]: int(r[1]) for r in rows} == dict(by)
-    assert by["navigation"] == 6 and by["robot-path"] == 4
+    assert by["navigation"] == 6 and by["robot-path"] == 5
     p = page.page
     assert p.locator(".roll-automaton").count() == len(by)
     hrefs = p.eval_on_selector_all("a.roll-export", "as => as.map(a => a.getAttribute('href'))")
@@ -240,7 +309,7 @@ def test_runs_list_and_json_result(built: dict[str, Any], page: OpenedPage) -> N
     page.open(built["out"] / "runs.html")
     page.assert_clean()
     rows = _table(page, "runs")
-    assert len(rows) == 5
+    assert len(rows) == 6
     manifest = json.loads((built["out"] / ".roll-report.json").read_text())
     assert "runs.html" in manifest["files"] and "assets/plotly.min.js" in manifest["files"]
     assert all((built["out"] / f).is_file() for f in manifest["files"])

@@ -291,3 +291,22 @@ def test_refusals_write_nothing(tmp_path: Path) -> None:
     refused(["--run", str(rid), "-f", "mcap", "--out", str(theirs), "--force"], "not an MCAP file roll wrote")
     assert theirs.read_bytes() == kept
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([*before, "run.mcap", "notes.mcap", "theirs.mcap"])
+
+
+def test_an_incomplete_run_is_refused_not_written_empty(tmp_path: Path) -> None:
+    """F6: a run cut off (killed with -9 after ``begin_run``: status running, no tasks, no activations) is one
+    line, exit 2, and no file -- not an empty MCAP file that looks like a run that did nothing."""
+    db = tmp_path / "s.db"
+    url = f"sqlite:///{db}"
+    done = _synthetic(url)
+    with open_store(url) as s:
+        cut = s.begin_run(factory.info(seed=11), datetime.now(UTC))  # what a killed run leaves
+        assert s.run(cut).incomplete
+    out = tmp_path / "cut.mcap"
+    code, _o, err = roll_store("export", "--store", url, "--run", str(cut), "-f", "mcap", "--out", str(out))
+    _one_error(code, err, f"run {cut} is incomplete", "nothing to export")
+    code, o, _e = roll_store("export", "--store", url, "--run", str(cut), "-f", "mcap", "--out", str(out), "--json")
+    assert code == 2 and "incomplete" in json.loads(o)["error"]["message"]
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["s.db"]
+    export(url, done, out)  # a finished run of the same store still exports
+    assert read_back(out)["meta"]["roll.run"]["id"] == str(done)

@@ -36,6 +36,10 @@ CELL_CHARS = 60
 OUTCOME_COLOURS = {"succeeded": "#3c9a5f", "failed": "#d64c4c", "cancelled": "#c9a227", "running": "#9a9a9a"}
 
 
+#: Types the csv writer writes exactly as :func:`cell` does (``type(v)``: not bool, not subclasses).
+_CSV_PLAIN = frozenset({str, int, float, type(None)})
+
+
 def cell(value: Any) -> str:
     """A flat-table value as CSV text: numbers as they are, timestamps ISO 8601, poses,
     lists and structures as strict JSON, ``None`` empty."""
@@ -126,7 +130,9 @@ class AutomataPage:
             buf = io.StringIO()
             w = csv.writer(buf, lineterminator="\n")
             w.writerow(cols)
-            w.writerows([cell(v) for v in row] for row in rows)
+            # a row of plain values (most rows) goes to the csv writer as it is: it writes str, int and
+            # float as cell() does (str(), which is repr() for a float) and None empty; others go through cell()
+            w.writerows(row if all(type(v) in _CSV_PLAIN for v in row) else [cell(v) for v in row] for row in rows)
             n = len(rows)
             cut = newest[1] > n
             sample = rows[-SAMPLE:]

@@ -9,15 +9,16 @@ result or failure.
 The driven path is the run's ``robot-path`` trace (pose samples taken while the robot
 drove), drawn as a line; a run without a trace shows its navigation end poses as markers
 with no line between them (the robot drove around the furniture, not straight between
-them), as ``roll world show --run`` does. The newest :data:`MAP_RUNS` runs also get the
-world's own map with the path drawn on it (the world's drawer, matplotlib: about 0.2 s a
-map, so not for every run of a large store); every run gets the interactive path chart.
+them), as ``roll world show --run`` does. Every run's path chart lies on the world's own
+map: the world's drawer (matplotlib) draws its plain map once per world per report, with
+no axes or margins so that its pixels span its metric extents exactly, and each path
+chart carries it as a plotly layout image (a relative file, ``assets/map-<world>.png``)
+placed at those extents. So every run is drawn on the map, at the cost of one map a world.
 """
 
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,13 +30,9 @@ if TYPE_CHECKING:
     from roll_cli.report.context import ReportContext
     from roll_cli.report.data import Activation, RunData, TaskRow
     from roll_cli.store import RunRow
-    from roll_cli.world.base import MapSource
 
 #: Runs per page of the run list.
 LIST_PAGE = 200
-#: The newest runs that get the world's map with their path drawn on it (every run gets
-#: the path chart, and the world's map beside it, drawn once per world).
-MAP_RUNS = 5
 #: Tasks shown in a run's tree (a larger tree is cut, with a note); the timeline shows all.
 TREE_LIMIT = 3000
 #: Colours of task bars by status.
@@ -115,6 +112,50 @@ def tree_events(roots: Sequence[Node], open_all: bool = False) -> list[tuple[str
             out.append(("leaf", n, False))
     out.extend(("close", None, False) for _ in closes)
     return out
+
+
+def tree_html(events: Sequence[tuple[str, Node | None, bool]]) -> Any:
+    """The task tree's HTML from :func:`tree_events` (``<details class="roll-node">`` per
+    task with children, a ``div.roll-leaf`` per leaf), every stranger's text escaped.
+
+    Written here rather than as a template loop: a run page of a large store has thousands
+    of tasks, and this is about five times faster than the same loop in jinja2 (the report's
+    largest cost after the data; decision in docs/report.md)."""
+    import markupsafe
+
+    from roll_cli.report.context import format_seconds
+
+    esc = markupsafe.escape
+    out: list[str] = []
+    add = out.append
+    for ev, n, expanded in events:
+        if ev == "close" or n is None:
+            add("</details>\n")
+            continue
+        t = n.task
+        attrs = f'data-path="{esc(t.path)}" data-task="{int(t.task_id)}" data-status="{esc(t.status)}"'
+        head = []
+        if t.kind != t.name:
+            head.append(f'<span class="kind">{esc(t.kind)}</span>')
+        cls = ' class="failed"' if t.status == "failed" else ""
+        head.append(f"<span{cls}>{esc(t.label or t.name)}</span>")
+        if t.label and t.label != t.name:
+            head.append(f' <span class="muted">({esc(t.name)})</span>')
+        if t.t_end is not None:
+            d = t.t_end - t.t_begin
+            head.append(f'<span class="dur" data-value="{d}">{esc(format_seconds(d))}</span>')
+        else:
+            head.append('<span class="dur">never ended</span>')
+        if t.status != "succeeded":
+            head.append(f' <span class="status-{esc(t.status)}">{esc(t.status)}</span>')
+        if t.failure_class or t.failure_message:
+            why = esc(t.failure_class or "") + (f": {esc(t.failure_message)}" if t.failure_message else "")
+            head.append(f'<span class="why">{why}</span>')
+        if ev == "open":
+            add(f'<details class="roll-node" {attrs}{" open" if expanded else ""}><summary>{"".join(head)}</summary>\n')
+        else:
+            add(f'<div class="leaf roll-leaf" {attrs}>{"".join(head)}</div>\n')
+    return markupsafe.Markup("".join(out))
 
 
 #: A tree of at most this many tasks is shown fully expanded.
@@ -219,9 +260,11 @@ def navigation_ends(results: Sequence[tuple[int, Any]]) -> list[tuple[float, flo
     return out
 
 
-def path_chart(data: RunData, ends: list[tuple[float, float]]) -> dict[str, Any]:
+def path_chart(data: RunData, ends: list[tuple[float, float]], background: MapImage | None = None,
+               root: str = "") -> dict[str, Any]:
     """The driven path (a line through the trace's samples) or, without a trace, the
-    navigation end poses (markers only), in metres with equal axes."""
+    navigation end poses (markers only), in metres with equal axes, over the world's map
+    (``background``, a layout image at the world's extents) when it can be drawn."""
     traces: list[dict[str, Any]] = []
     if data.path:
         xs, ys = zip(*data.path, strict=True)
@@ -236,70 +279,132 @@ def path_chart(data: RunData, ends: list[tuple[float, float]]) -> dict[str, Any]
         traces.append({"type": "scatter", "mode": "markers+text", "name": ENDS_LABEL, "x": list(xs), "y": list(ys),
                        "text": [str(i) for i in range(1, len(ends) + 1)], "textposition": "top right",
                        "marker": {"symbol": "x", "size": 9, "color": "darkorange"}})
-    return {"data": traces, "layout": {
+    layout: dict[str, Any] = {
         "title": {"text": "Where the robot drove" if data.path else "Navigation end poses"},
         "xaxis": {"title": {"text": "x [m]"}, "zeroline": False},
         "yaxis": {"title": {"text": "y [m]"}, "scaleanchor": "x", "scaleratio": 1, "zeroline": False},
-        "legend": {"orientation": "h", "y": -0.2}}}
+        "legend": {"orientation": "h", "y": -0.2}}
+    if background is not None:
+        # plotly's autorange ignores layout images: span the map and every point drawn
+        pts = data.path or ends
+        xs_all = [background.x0, background.x1, *(x for x, _y in pts)]
+        ys_all = [background.y0, background.y1, *(y for _x, y in pts)]
+        layout["images"] = [background.layout_image(root)]
+        layout["xaxis"].update(range=[min(xs_all), max(xs_all)], showgrid=False, constrain="domain")
+        layout["yaxis"].update(range=[min(ys_all), max(ys_all)], showgrid=False, constrain="domain")
+        layout["plot_bgcolor"] = "#ffffff"
+    return {"data": traces, "layout": layout}
+
+
+@dataclass(frozen=True, slots=True)
+class MapImage:
+    """A world's plain map (no run on it) as a report asset, and the metric extents its
+    pixels span exactly: pixel (0, 0) is the corner (``x0``, ``y1``), the last pixel the
+    corner (``x1``, ``y0``), so it can lie under a run's path chart in metres."""
+
+    rel: str
+    x0: float
+    x1: float
+    y0: float
+    y1: float
+
+    def layout_image(self, root: str) -> dict[str, Any]:
+        """The plotly layout image (``layout.images``) that puts the map at its extents
+        under the chart's traces; ``root`` is the page's prefix back to the report root."""
+        return {"source": f"{root}{self.rel}", "xref": "x", "yref": "y", "x": self.x0, "y": self.y1,
+                "sizex": self.x1 - self.x0, "sizey": self.y1 - self.y0, "sizing": "stretch",
+                "xanchor": "left", "yanchor": "top", "layer": "below", "opacity": 1.0}
+
+
+#: Pixels a metre of the background map (at 100 dpi: the scale of ``roll world show``).
+MAP_PX_PER_M = 130
+
+
+def plain_map_png(fig: Any) -> tuple[bytes, tuple[float, float, float, float]]:
+    """A world's map figure (the world's own drawer, no run on it) as a PNG whose pixels
+    span its axes limits exactly (axis, title and legend off, no margins, square pixels),
+    and those limits ``(x0, x1, y0, y1)`` in metres."""
+    import io
+
+    ax = fig.axes[0]
+    x0, x1 = ax.get_xlim()
+    y0, y1 = ax.get_ylim()
+    legend = ax.get_legend()
+    if legend is not None:
+        legend.remove()
+    ax.set_title("")
+    ax.set_axis_off()
+    ax.set_aspect("auto")
+    ax.set_position((0.0, 0.0, 1.0, 1.0))
+    dpi = 100
+    fig.set_size_inches((x1 - x0) * MAP_PX_PER_M / dpi, (y1 - y0) * MAP_PX_PER_M / dpi)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, facecolor="white")
+    return buf.getvalue(), (float(x0), float(x1), float(y0), float(y1))
 
 
 class Maps:
-    """The worlds' maps, found once per world (the registry, as ``roll world show --run``
-    finds a stored run's world) and drawn by the world's own drawer."""
+    """The worlds' plain maps, drawn once per world (found through the registry, as
+    ``roll world show --run`` finds a stored run's world, and drawn by the world's own
+    drawer), to lie under every run's path chart."""
 
     def __init__(self) -> None:
-        self._sources: dict[str, MapSource | None] = {}
+        self._images: dict[str, MapImage | None] = {}
         self.notes: dict[str, str] = {}
 
-    def source(self, world: str) -> MapSource | None:
-        """The map of the world a run recorded, ``None`` when it cannot be drawn."""
-        if world not in self._sources:
-            self._sources[world] = self._find(world)
-        return self._sources[world]
-
-    def _find(self, world: str) -> MapSource | None:
+    def _figure(self, world: str) -> Any:
+        """The matplotlib figure of ``world``'s plain map, ``None`` when it cannot be drawn
+        (with a note why)."""
         from roll_cli.core.errors import RollError
+        from roll_cli.world.builtin import KitchenFactory, ToyFactory
         from roll_cli.world.registry import WorldRegistry
 
         try:
             registry = WorldRegistry()
             if world in registry.names() and not registry.has_layouts(world):
-                return registry.map_of(world)
-            found = registry.layouts_named(world)
-            if len(found) != 1:
-                self.notes[world] = (f"world {world!r} is not one of the layouts shipped with roll"
-                                     if not found else f"world {world!r} is defined by several layout files")
-                return None
-            return registry.map_of(str(found[0]))
+                name = world
+            else:
+                found = registry.layouts_named(world)
+                if len(found) != 1:
+                    self.notes[world] = (f"world {world!r} is not one of the layouts shipped with roll"
+                                         if not found else f"world {world!r} is defined by several layout files")
+                    return None
+                name = str(found[0])
+            key, _layout = registry.resolve(name)
+            factory = registry.factory(key)
+            source = registry.map_of(name)
+            if isinstance(factory, KitchenFactory):
+                from roll_cli.world.kitchen.layout import load_layout
+                from roll_cli.world.kitchen.render import draw_map
+
+                return draw_map(load_layout(source.file))
+            if isinstance(factory, ToyFactory):
+                from roll_cli.world.kitchen.render import draw_toy_map
+                from roll_cli.world.toy import ToyWorld
+
+                return draw_toy_map(ToyWorld())
+            self.notes[world] = (f"world {world!r} is drawn by its own package, whose map has no known extents "
+                                 f"(roll world show --run draws it)")
+            return None
         except RollError as exc:
             self.notes[world] = str(exc)
             return None
 
-    def plain(self, ctx: ReportContext, world: str) -> str | None:
-        """The world's map without a run (``assets/map-<world>.png``, drawn once per report)."""
+    def image(self, ctx: ReportContext, world: str) -> MapImage | None:
+        """The world's plain map (``assets/map-<world>.png``, drawn once per report) and
+        its extents; ``None`` when it cannot be drawn."""
         from roll_cli.report.context import slug
 
-        rel = f"assets/map-{slug(world, 'w')}.png"
-        if ctx.has(rel):
-            return rel
-        if self.source(world) is None:
-            return None
-        return self.draw(ctx, world, rel, None, None)
-
-    def draw(self, ctx: ReportContext, world: str, rel: str, path: list[tuple[float, float]] | None,
-             ends: list[tuple[float, float]] | None) -> str | None:
-        """Draw ``world``'s map (with a run's path or end poses) as the PNG ``rel``;
-        returns ``rel``, or ``None`` when the world cannot be drawn."""
-        src = self.source(world)
-        if src is None:
-            return None
-        tmp = ctx.staging / f".map-{os.getpid()}.png"
-        try:
-            src.render(tmp, path or None, ends or None)
-            ctx.copy_asset(rel, tmp)
-        finally:
-            tmp.unlink(missing_ok=True)
-        return rel
+        if world not in self._images:
+            fig = self._figure(world)
+            if fig is None:
+                self._images[world] = None
+            else:
+                png, (x0, x1, y0, y1) = plain_map_png(fig)
+                rel = f"assets/map-{slug(world, 'w')}.png"
+                ctx.asset(rel, png)
+                self._images[world] = MapImage(rel, x0, x1, y0, y1)
+        return self._images[world]
 
 
 def _json_text(value: Any) -> str:
@@ -328,8 +433,8 @@ class RunsPage:
         maps = Maps()
         chosen = [r for r in runs if r.id in pages]
         n_tasks = n_acts = 0
-        for i, data in enumerate(iter_run_data(ctx.store, chosen)):
-            written.append(self._run_page(ctx, data, maps, with_map=i < MAP_RUNS))
+        for data in iter_run_data(ctx.store, chosen):
+            written.append(self._run_page(ctx, data, maps))
             n_tasks += len(data.tasks)
             n_acts += len(data.activations)
         ctx.cache.setdefault("counts", {}).update({"run_pages": len(chosen), "tasks_shown": n_tasks})
@@ -346,31 +451,26 @@ class RunsPage:
                                   first=k * LIST_PAGE + 1, table_name="runs", limited=len(pages) < len(runs)))
         return out
 
-    def _run_page(self, ctx: ReportContext, data: RunData, maps: Maps, *, with_map: bool) -> Path:
+    def _run_page(self, ctx: ReportContext, data: RunData, maps: Maps) -> Path:
         run = data.run
         roots, cut = task_tree(data.tasks)
         ends = [] if data.path else navigation_ends(data.nav_results)
-        map_rel = None
-        map_has_path = False
-        if with_map and (data.path or ends):
-            map_rel = maps.draw(ctx, run.world, f"runs/{run.id}-map.png", data.path, ends)
-            map_has_path = map_rel is not None
-        elif data.path or ends:
-            map_rel = maps.plain(ctx, run.world)
+        background = maps.image(ctx, run.world) if (data.path or ends) else None
         timeline_chart = ctx.chart(timeline(data), f"timeline-{run.id}") if data.tasks or data.activations else None
-        path = ctx.chart(path_chart(data, ends), f"path-{run.id}", height=420) if (data.path or ends) else None
+        path = ctx.chart(path_chart(data, ends, background, "../"), f"path-{run.id}", height=560) \
+            if (data.path or ends) else None
         counts: dict[str, int] = {}
         for a in data.activations:
             counts[a.automaton] = counts.get(a.automaton, 0) + 1
         failed = [t for t in data.tasks if t.status == "failed"]
         return ctx.render("run.html.j2", f"runs/{run.id}.html", run=run, status=run_status(run), roots=roots,
-                          events=tree_events(roots, open_all=len(data.tasks) <= OPEN_ALL),
+                          tree=tree_html(tree_events(roots, open_all=len(data.tasks) <= OPEN_ALL)),
                           open_all=len(data.tasks) <= OPEN_ALL,
                           cut=cut, n_tasks=len(data.tasks), timeline=timeline_chart, path_chart=path,
-                          map_rel=map_rel, map_has_path=map_has_path, map_note=maps.notes.get(run.world), path_points=len(data.path),
-                          ends=len(ends), counts=sorted(counts.items()), failed=failed, models=data.models,
-                          result_text=None if run.result is None else _json_text(run.result),
-                          args_text=_json_text(run.args) if run.args else None, map_runs=MAP_RUNS)
+                          on_map=background is not None, map_note=maps.notes.get(run.world),
+                          path_points=len(data.path), ends=len(ends), counts=sorted(counts.items()), failed=failed,
+                          models=data.models, result_text=None if run.result is None else _json_text(run.result),
+                          args_text=_json_text(run.args) if run.args else None)
 
 
 PAGE = RunsPage()
