@@ -336,7 +336,7 @@ def _seeds_on_ray(seeds: Sequence[int], kwargs: dict[str, Any], *, jobs: int, ad
     CPUs (so at most ``jobs // 2`` seeds at a time); else one CPU, at most ``jobs`` seeds
     at a time, each seed's steps in turn (the local executor's rule too: the second
     process only where a CPU is left). The seeds' stores are SQLite files under
-    ``--out``: a cluster of several nodes is refused, as for a campaign (D100). A seed
+    ``--out``: a cluster with a node on another host is refused, as for a campaign (D100). A seed
     whose worker died is retried once, from a fresh store."""
     from roll_cli.stages.campaign import Fanout, absolute
 
