@@ -84,6 +84,7 @@ def test_readme_pipeline_runs_verbatim_and_prints_what_the_readme_shows(tmp_path
     before, after = res.stdout.split("--- look", 1)
     assert score_rows(before.splitlines()) == score_rows(shown), res.stdout
     proj = work / "proj"
+    assert "answered by model navigation_time v1 (pinned)" in " ".join(after.split()), after
     assert (proj / "report" / "index.html").is_file() and (proj / "report" / "runs").is_dir()
     assert (proj / "run1.mcap").stat().st_size > 0
     # the run after the pin used v1 because it was pinned, and the store says so

@@ -58,7 +58,7 @@ WorldOpt = Annotated[str | None, typer.Option("--world", help="A registered worl
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the (first) run.")]
 PlanNameOpt = Annotated[str | None, typer.Option("--plan-name", help="Plan to run (default: the file's first plan).")]
 ArgsOpt = Annotated[str | None, typer.Option("--args", help="Plan arguments as a YAML mapping, e.g. '{n: 30}'.")]
-LearnedOpt = Annotated[list[Path] | None, typer.Option("--learned", help="Learning specs whose learned functions the plans may call, besides those the plan file declares under 'learned:' (one providing the same function replaces the declared one).")]
+LearnedOpt = Annotated[list[Path] | None, typer.Option("--learned", help="Learning specs whose learned functions the plans may call, besides those the plan file declares under 'learned:' (one providing the same function replaces the declared one). FILE@pinned, FILE@newest or FILE@N chooses the model version (default: the pinned one, else the newest).")]
 
 
 @app.command()
@@ -184,7 +184,7 @@ def _show(data: dict[str, Any], json_out: bool, words: Any) -> None:
 @app.command()
 @user_errors
 def evaluate(
-    model: Annotated[list[str], typer.Option("--model", help="Learning spec file or learned model name (repeatable).")],
+    model: Annotated[list[str], typer.Option("--model", help="Learning spec file or learned model name (repeatable); NAME@N, FILE@pinned or FILE@newest scores that version (several versions of one problem are named NAME@N).")],
     plan: Annotated[Path, typer.Option("--plan", help="Plan file to run.")],
     plan_name: PlanNameOpt = None,
     baseline: Annotated[list[str] | None, typer.Option("--baseline", help="Programmed function to compare (repeatable).")] = None,

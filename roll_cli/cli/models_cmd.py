@@ -152,7 +152,7 @@ def show_cmd(ref: Annotated[str, typer.Argument(metavar="NAME[@VERSION]",
 @models_app.command("pin")
 @user_errors
 def pin_cmd(name: Annotated[str, typer.Argument(metavar="NAME", help="The learning problem (model name).")],
-            version: Annotated[int, typer.Argument(metavar="VERSION", min=1, help="The version to pin.")],
+            version: Annotated[int, typer.Argument(metavar="VERSION", min=1, max=2**63 - 1, help="The version to pin.")],
             store: StoreOpt = None, lock_wait: LockTimeoutOpt = None, json_out: JsonOpt = False) -> None:
     """Pin a version: plans use it from their next call on (rolling back: pin an older one).
 

@@ -150,9 +150,13 @@ def run_report(result: RunResult) -> list[str]:
 
     value = result.summary.result
     lines = [f"result: {escape(human(value))}" if value is not None else "result: none (the plan returns no value)"]
+    chosen: dict[tuple[str, int | None], set[str]] = {}
+    for m in result.summary.models:  # how each version was chosen (pinned, newest, explicit)
+        chosen.setdefault((str(m["function"]), m["version"]), set()).add(str(m["chosen"]))
     for c in result.learned_calls:
-        who = f"model [bold]{escape(c.model)}[/] v{c.version}" if c.version is not None else (
-            f"the programmed fallback (no model of {escape(c.model)} yet)")
+        how = ", ".join(sorted(chosen.get((c.function, c.version), ())))
+        who = (f"model [bold]{escape(c.model)}[/] v{c.version}" + (f" ({escape(how)})" if how else "")
+               if c.version is not None else f"the programmed fallback (no model of {escape(c.model)} yet)")
         lines.append(f"learned {escape(c.function)}(): {c.calls} call(s) answered by {who}")
     stored = ", ".join(f"{n} {escape(a)}" for a, n in sorted(result.stored_by_automaton.items()))
     if stored:

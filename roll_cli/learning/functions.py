@@ -94,6 +94,10 @@ Selector = int | str | None
 PINNED, NEWEST, EXPLICIT, FALLBACK = "pinned", "newest", "explicit", "fallback"
 
 
+#: The largest model version (a signed 64-bit integer in both stores).
+MAX_VERSION = 2**63 - 1
+
+
 def parse_selector(alias: str | None, *, what: str = "model alias") -> Selector:
     """The :data:`Selector` of an ``@`` alias's text (``pinned``, ``newest`` or a
     version number >= 1); ``None`` for no alias.
@@ -105,9 +109,10 @@ def parse_selector(alias: str | None, *, what: str = "model alias") -> Selector:
         return None
     if alias in (PINNED, NEWEST):
         return alias
-    if alias.isascii() and alias.isdigit() and int(alias) >= 1:
+    if alias.isascii() and alias.isdigit() and 1 <= int(alias[:30]) <= MAX_VERSION:
         return int(alias)
-    raise SpecError(f"{what} @{alias[:40]!r}: expected @pinned, @newest or @N (a model version >= 1)")
+    raise SpecError(f"{what} @{alias[:40]!r}: expected @pinned, @newest or @N (a model version from 1 to "
+                    f"{MAX_VERSION})")
 
 
 def selector_text(selector: Selector) -> str:

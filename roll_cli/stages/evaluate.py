@@ -259,10 +259,13 @@ class _Scored:
     abstraction: Abstraction
     version: int
     model: Any
+    #: Several versions of this problem are scored together: the label names the version.
+    qualified: bool = False
 
     def label(self, labels: Mapping[str, str]) -> str:
-        """Its display name."""
-        return labels.get(self.problem.name, self.problem.name)
+        """Its display name (``name@3`` when several versions of the problem are scored)."""
+        name = labels.get(self.problem.name, self.problem.name)
+        return f"{name}@{self.version}" if self.qualified else name
 
 
 @dataclass(frozen=True)
@@ -292,8 +295,17 @@ def _load_models(store: ExperienceStore, models: Sequence[str]) -> list[_Scored]
     for (ref, alias), (p, _a) in zip(refs, problems, strict=True):
         if alias is None or alias == "newest":
             _check_shipped_is_newest(store, ref, p)
-    return [_Scored(p, a, *model_for(store, p, selector=sel))
-            for (p, a), sel in zip(problems, selectors, strict=True)]
+    scored = [_Scored(p, a, *model_for(store, p, selector=sel))
+              for (p, a), sel in zip(problems, selectors, strict=True)]
+    seen: dict[tuple[str, int], str] = {}
+    for m, sc in zip(models, scored, strict=True):
+        key = (sc.problem.name, int(sc.version))
+        if key in seen:
+            raise SpecError(f"--model {m!r} scores {sc.problem.name!r} v{sc.version} again (as --model {seen[key]!r} "
+                            "does): give each version once")
+        seen[key] = m
+    names = [sc.problem.name for sc in scored]
+    return [replace(sc, qualified=True) if names.count(sc.problem.name) > 1 else sc for sc in scored]
 
 
 def _source(scored: Sequence[_Scored]) -> _Source:

@@ -101,6 +101,8 @@ class RunResult:
             "experiences": len(self.experiences),
             "stored_by_automaton": dict(sorted(self.stored_by_automaton.items())),
             "learned_calls": [c.to_json() for c in self.learned_calls],
+            # the same calls as the store keeps them (runs.models): with how each version was chosen
+            "models": [dict(m) for m in self.summary.models],
             "automaton_errors": list(self.automaton_errors),
         }
 

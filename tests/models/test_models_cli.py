@@ -106,6 +106,9 @@ def _pins(store: str) -> list[tuple[object, ...]]:
     (("show", "nav_time@best"), "expected @pinned, @newest or @N"),
     (("show", "nope"), "no model 'nope' in store"),
     (("list", "nope"), "no model 'nope' in store"),
+    # beyond a 64-bit version: one line, not the store driver's OverflowError traceback
+    (("show", "nav_time@99999999999999999999"), "a model version from 1 to 9223372036854775807"),
+    (("pin", "nav_time", "99999999999999999999"), "less than or equal to 9223372036854775807"),
 ])
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(store: str, args: tuple[str, ...], message: str) -> None:
     before = _pins(store)

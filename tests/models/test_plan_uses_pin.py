@@ -78,6 +78,23 @@ def test_evaluate_scores_the_aliased_version_and_the_registry_shows_it(tmp_path:
     [shown] = d["evaluations"]
     assert shown["id"] == ev.id and shown["n"] == len(ev.rows) > 0 and shown["held_out"] is True
     assert json.loads(roll("models", "show", "navigation_time", "--store", store, "--json")[1])["evaluations"] == []
+    # two versions of one problem scored together: each its own predictor, named by its version (they
+    # overwrote each other under one label before), and both shown by the registry
+    evaluate([f"{SPEC}@1", f"{SPEC}@2"], "plans/timed_tour.yaml", store, runs=1, seed=60)
+    with open_store(store) as s:
+        ev2 = max(s.evaluations(), key=lambda e: e.id)
+        assert ev2.meta["models"] == {"navigation_time@1": {"problem": "navigation_time", "version": 1},
+                                      "navigation_time@2": {"problem": "navigation_time", "version": 2}}
+        assert all({"navigation_time@1", "navigation_time@2"} <= set(r) for r in ev2.rows) and ev2.rows
+    for v in (1, 2):
+        d = json.loads(roll("models", "show", f"navigation_time@{v}", "--store", store, "--json")[1])
+        assert ev2.id in [e["id"] for e in d["evaluations"]]
+    # the same version twice is refused, one line, nothing stored
+    code, out, err = roll("evaluate", "--model", f"{SPEC}@1", "--model", f"{SPEC}@1", "--plan", "plans/timed_tour.yaml",
+                          "--store", store, "--seed", "70")
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "give each version once" in err, err
+    with open_store(store) as s:
+        assert len(s.evaluations()) == 2
 
 
 def test_a_pinned_alias_without_a_pin_runs_nothing(tmp_path: Path) -> None:
