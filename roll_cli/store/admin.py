@@ -94,6 +94,11 @@ class AdminPart(StoreBase):
                 inner = inner.where(models.c.name == name)
             sub = inner.subquery()
             old = conn.execute(sa.select(sub.c.id, sub.c.name, sub.c.version).where(sub.c.rn > int(keep))).all()
+            # Lock the candidates before the pins are read (PostgreSQL; SQLite's write transaction is
+            # exclusive already): a concurrent pin of one of them holds it FOR SHARE until it commits,
+            # so either this waits and then reads that pin, or the pin waits and finds the version gone.
+            for chunk in chunks([int(i) for i, _n, _v in old]):
+                conn.execute(sa.select(models.c.id).where(models.c.id.in_(chunk)).with_for_update()).all()
             kept = self._pinned_models(conn) | self._evaluated_models(conn)
             doomed = sorted((str(n), int(v), int(i)) for i, n, v in old if (str(n), int(v)) not in kept)
             if not dry_run:

@@ -260,7 +260,10 @@ class ModelPart(StoreBase):
         return None if row is None else (row.code_hash or "")
 
     def _check_version(self, conn: sa.Connection, name: str, version: int) -> None:
-        got = conn.execute(sa.select(models.c.version).where(models.c.name == name, models.c.version == version)).first()
+        # FOR SHARE (PostgreSQL; nothing on SQLite, whose write transaction is exclusive): a prune
+        # that would delete this version waits for the pin's commit, then sees the pin
+        got = conn.execute(sa.select(models.c.version).where(models.c.name == name, models.c.version == version)
+                           .with_for_update(read=True)).first()
         if got is not None:
             return
         known = [int(v) for v in conn.execute(sa.select(models.c.version).where(models.c.name == name)

@@ -113,3 +113,37 @@ def test_concurrent_pins_each_move_the_change_number(store_url: str, tmp_path: P
     assert errors == []
     [(name, _version, _at, change)] = _pin_rows(store_url)
     assert (name, change) == ("nav_time", 40)
+
+
+@pytest.mark.postgres
+def test_prune_waits_for_a_concurrent_pin_of_a_version_it_would_remove(pg_url: str, tmp_path: Path) -> None:
+    """Regression (audit): on PostgreSQL a pin committing between prune's read of the pins and
+    its DELETE left a pin on a removed version. Here a pin transaction is held open right after
+    its check of the version (``pin_model``'s first statement, FOR SHARE) and its pin row; a
+    prune started meanwhile must wait for it and then keep the pinned version."""
+    import threading
+
+    spec = write_specs(tmp_path)
+    train_versions(pg_url, spec, 3)
+    eng = sa.create_engine(pg_url)
+    from roll_cli.store.schema import models
+
+    pruned: list[list[tuple[str, int]]] = []
+    with eng.connect() as c, c.begin():
+        c.execute(sa.select(models.c.version).where(models.c.name == "nav_time", models.c.version == 1)
+                  .with_for_update(read=True)).first()
+        c.execute(model_pins.insert().values(name="nav_time", version=1, pinned_at=sa.func.now(), change=1))
+
+        def prune() -> None:
+            with open_store(pg_url) as s:
+                pruned.append(s.prune_models(1))
+
+        t = threading.Thread(target=prune)
+        t.start()
+        t.join(1.5)
+        assert t.is_alive(), f"prune did not wait for the open pin: it removed {pruned}"
+    t.join(30)
+    eng.dispose()
+    assert pruned == [[("nav_time", 2)]]  # v1 is pinned now, v3 the newest
+    with open_store(pg_url) as s:
+        assert [m.version for m in s.model_infos("nav_time")] == [3, 1] and s.pinned_versions() == {"nav_time": 1}
