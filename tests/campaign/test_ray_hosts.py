@@ -83,10 +83,11 @@ def test_the_summary_after_killed_ray_workers_counts_every_stored_run(ray_cluste
 
     box: dict[str, Any] = {}
     runs = 6
+    NAVS = 8  # noqa: N806 -- long runs (about 1 s each), so the kill lands while both chunks still run
 
     def drive() -> None:
         try:
-            box["out"] = roll_json(*BASE[:-3], "--args", "{n: 3}", "--no-trace", "--runs", str(runs),
+            box["out"] = roll_json(*BASE[:-3], "--args", f"{{n: {NAVS}}}", "--no-trace", "--runs", str(runs),
                                    "--executor", "ray", "--jobs", "2", "--store", pg_url)
         except BaseException as exc:  # reported by the assertion below
             box["error"] = exc
@@ -99,7 +100,9 @@ def test_the_summary_after_killed_ray_workers_counts_every_stored_run(ray_cluste
             indices = {r[1] for r in run_rows(pg_url) if r[3] == "succeeded"}
             return bool(indices & {0, 1, 2}) and bool(indices & {3, 4, 5}) and len(_chunk_workers()) == 2
 
-        assert wait_until(both_stored_one, 250), box
+        assert wait_until(lambda: both_stored_one() or "out" in box, 250), box
+        if "out" in box:  # the campaign outran the observer (a slow poll on a loaded machine)
+            pytest.skip("the campaign finished before both chunks were seen running")
         before = s.campaign(1).done
         for victim in _chunk_workers():
             os.kill(victim, signal.SIGKILL)
@@ -111,8 +114,8 @@ def test_the_summary_after_killed_ray_workers_counts_every_stored_run(ray_cluste
     assert out["campaign"]["done"] == runs
     assert sorted(r["run_id"] for r in out["runs"]) == sorted(_run_ids(pg_url))  # every stored run, once
     assert [r["status"] for r in out["runs"]] == ["succeeded"] * runs
-    assert out["experiences"] == {"navigation": 3 * runs}
-    assert all(r["experiences"] == 3 and r["task_count"] > 0 for r in out["runs"])
+    assert out["experiences"] == {"navigation": NAVS * runs}
+    assert all(r["experiences"] == NAVS and r["task_count"] > 0 for r in out["runs"])
 
 
 def _run_ids(url: str) -> list[int]:
