@@ -149,7 +149,7 @@ def atomic_path(path: str | Path, policy: OutputPolicy, *, what: str = "output f
         os.fchmod(fd, 0o666 & ~_umask())
         os.close(fd)
         yield tmp
-        _fsync(tmp)
+        fsync_path(tmp)
         _commit(tmp, target, policy, what)
     finally:
         tmp.unlink(missing_ok=True)
@@ -176,12 +176,24 @@ def write_text(path: str | Path, text: str, policy: OutputPolicy, *, what: str =
     return Path(path).expanduser()
 
 
-def _fsync(p: Path) -> None:
+def fsync_path(p: Path) -> None:
+    """Flush a written file to disk (before it is renamed into place)."""
     fd = os.open(p, os.O_RDONLY)
     try:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def missing_dirs(directory: Path) -> list[Path]:
+    """``directory`` and those of its ancestors that do not exist, deepest first (what a
+    command that makes them must remove again if it fails)."""
+    out: list[Path] = []
+    for d in (directory, *directory.parents):
+        if d.exists():
+            break
+        out.append(d)
+    return out
 
 
 def _commit(tmp: Path, target: Path, policy: OutputPolicy, what: str) -> None:

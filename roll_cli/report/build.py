@@ -36,7 +36,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from roll_cli.core.outputs import OutputError, OutputPolicy, check_output, write_text
+from roll_cli.core.outputs import (
+    OutputError,
+    OutputPolicy,
+    check_output,
+    fsync_path,
+    missing_dirs,
+    write_text,
+)
 from roll_cli.report.context import STATIC, ReportContext, check_rel
 
 if TYPE_CHECKING:
@@ -239,7 +246,7 @@ def write_report(store: ExperienceStore, out: Path, *, policy: OutputPolicy,
     t0 = time.perf_counter()
     out = Path(os.path.abspath(Path(out).expanduser()))
     preflight(out, policy)
-    made = _missing_dirs(out)
+    made = missing_dirs(out)
     out.mkdir(parents=True, exist_ok=True)
     try:
         lock = _lock_report_dir(out)
@@ -328,15 +335,6 @@ def plotly_js() -> Path:
     return p
 
 
-def _missing_dirs(directory: Path) -> list[Path]:
-    out: list[Path] = []
-    for d in (directory, *directory.parents):
-        if d.exists():
-            break
-        out.append(d)
-    return out
-
-
 def _inside(path: Path, root: Path) -> bool:
     real, base = os.path.realpath(path), os.path.realpath(root)
     return real == base or real.startswith(base + os.sep)
@@ -366,7 +364,7 @@ def _commit(ctx: ReportContext, written: list[str], old: set[str], policy: Outpu
     for rel in written:
         src, target = ctx.staging / rel, out / rel
         target.parent.mkdir(parents=True, exist_ok=True)
-        _fsync(src)
+        fsync_path(src)
         if rel in old:
             os.replace(src, target)
         else:
@@ -406,9 +404,3 @@ def _manifest(ctx: ReportContext, files: list[str]) -> str:
                        "written_at": ctx.generated_at, "store": ctx.store.url, "files": files}, indent=1) + "\n"
 
 
-def _fsync(p: Path) -> None:
-    fd = os.open(p, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from roll_cli.core.errors import RollError, SpecError
-from roll_cli.core.outputs import OutputPolicy, sqlite_files
+from roll_cli.core.outputs import OutputPolicy, missing_dirs, sqlite_files
 from roll_cli.expr.compiler import Function
 
 if TYPE_CHECKING:  # importing them at run time would slow `roll --help`
@@ -179,16 +179,6 @@ def _sqlite_file(store_url: str) -> Path | None:
     return None
 
 
-def _missing_dirs(directory: Path) -> list[Path]:
-    """``directory`` and those of its ancestors that do not exist, deepest first."""
-    out: list[Path] = []
-    for d in (directory, *directory.parents):
-        if d.exists():
-            break
-        out.append(d)
-    return out
-
-
 @contextmanager
 def open_for_writing(store_url: str, *, lock_timeout: float | None = None) -> Iterator[ExperienceStore]:
     """Open (creating if needed) the store a stage writes to.
@@ -207,7 +197,7 @@ def open_for_writing(store_url: str, *, lock_timeout: float | None = None) -> It
     path = _sqlite_file(store_url)
     existed = path is None or path.exists()
     # directories the store's creation makes (the default store's data/): removed with it
-    made_dirs = [] if path is None else _missing_dirs(path.parent)
+    made_dirs = [] if path is None else missing_dirs(path.parent)
     store = open_store(store_url, create=True, lock_timeout=lock_timeout)
     try:
         yield store
