@@ -3,11 +3,13 @@ stored experiences of a store as plain values (no ids, no wall times) to compare
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -105,3 +107,36 @@ def kill_session(p: subprocess.Popen[str]) -> None:
             pass
     p.communicate(timeout=60)
     assert wait_until(lambda: not _session(p.pid), 60), _session(p.pid)
+
+
+def import_ray() -> Any:
+    """``ray``, or a skip (a failure under ``ROLL_REQUIRE_RAY=1``, as CI sets it)."""
+    import pytest
+
+    try:
+        import ray
+    except ImportError:
+        if os.environ.get("ROLL_REQUIRE_RAY") == "1":
+            pytest.fail("ROLL_REQUIRE_RAY=1 but ray is not installed (pip install -e '.[dev]')")
+        pytest.skip("ray is not installed (pip install 'roll-cli[ray]'); set ROLL_REQUIRE_RAY=1 to fail instead")
+    return ray
+
+
+@contextlib.contextmanager
+def local_ray(num_cpus: int, prefix: str) -> Iterator[Any]:
+    """A local Ray cluster of ``num_cpus`` logical CPUs in a temp folder of its own (a short
+    one under /tmp: Ray's socket paths); shut down and the folder removed after."""
+    import shutil
+    import tempfile
+
+    ray = import_ray()
+    if ray.is_initialized():
+        ray.shutdown()
+    tmp = tempfile.mkdtemp(prefix=prefix, dir="/tmp")
+    try:
+        ray.init(num_cpus=num_cpus, include_dashboard=False, _temp_dir=tmp, logging_level="ERROR", log_to_driver=False)
+        yield ray
+    finally:
+        ray.shutdown()
+        shutil.rmtree(tmp, ignore_errors=True)
+

@@ -19,34 +19,19 @@ from typing import Any
 import pytest
 
 from roll_cli.stages.campaign import wait_until
-from tests.campaign.common import BASE, kill_session, roll_json, run_rows, stored_values
+from tests.campaign.common import BASE, kill_session, local_ray, roll_json, run_rows, stored_values
+from tests.campaign.common import import_ray as _ray
 
 pytestmark = pytest.mark.timeout(400)
 
 
-def _ray() -> Any:
-    try:
-        import ray
-    except ImportError:
-        if os.environ.get("ROLL_REQUIRE_RAY") == "1":
-            pytest.fail("ROLL_REQUIRE_RAY=1 but ray is not installed (pip install -e '.[dev]')")
-        pytest.skip("ray is not installed (pip install 'roll-cli[ray]'); set ROLL_REQUIRE_RAY=1 to fail instead")
-    return ray
 
 
 @pytest.fixture(scope="module")
 def ray_cluster() -> Iterator[Any]:
     """A 2-CPU local Ray cluster for this module; shut down and its folder removed after."""
-    ray = _ray()
-    if ray.is_initialized():
-        ray.shutdown()
-    tmp = tempfile.mkdtemp(prefix="rr", dir="/tmp")  # short: Ray's socket paths
-    try:
-        ray.init(num_cpus=2, include_dashboard=False, _temp_dir=tmp, logging_level="ERROR", log_to_driver=False)
+    with local_ray(2, "rr") as ray:
         yield ray
-    finally:
-        ray.shutdown()
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def test_ray_campaign_equals_the_in_process_one(ray_cluster: Any, pg_url: str, tmp_path: Path) -> None:

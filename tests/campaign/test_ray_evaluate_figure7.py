@@ -7,29 +7,18 @@ Skipped without Ray unless ``ROLL_REQUIRE_RAY=1`` (CI sets it: then they fail)."
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from tests.campaign.common import roll_json
+from tests.campaign.common import local_ray, roll_json
 from tests.campaign.evaluation_project import copy_store, evaluate_args, rows, trained_store
 
 pytestmark = pytest.mark.timeout(900)
 
 
-def _ray() -> Any:
-    try:
-        import ray
-    except ImportError:
-        if os.environ.get("ROLL_REQUIRE_RAY") == "1":
-            pytest.fail("ROLL_REQUIRE_RAY=1 but ray is not installed (pip install -e '.[dev]')")
-        pytest.skip("ray is not installed (pip install 'roll-cli[ray]'); set ROLL_REQUIRE_RAY=1 to fail instead")
-    return ray
 
 
 @pytest.fixture(scope="module")
@@ -37,16 +26,8 @@ def ray_cluster() -> Iterator[Any]:
     """A local Ray cluster of 4 logical CPUs for this module (Figure 7 with ``--jobs 4``
     runs both seeds at once, each with its step-2 actor); shut down and its folder
     removed after."""
-    ray = _ray()
-    if ray.is_initialized():
-        ray.shutdown()
-    tmp = tempfile.mkdtemp(prefix="rr", dir="/tmp")  # short: Ray's socket paths
-    try:
-        ray.init(num_cpus=4, include_dashboard=False, _temp_dir=tmp, logging_level="ERROR", log_to_driver=False)
+    with local_ray(4, "rr") as ray:
         yield ray
-    finally:
-        ray.shutdown()
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def test_ray_evaluation_stores_what_the_in_process_one_stores(ray_cluster: Any, tmp_path: Path) -> None:

@@ -22,7 +22,7 @@ from typing import Any
 import pytest
 
 from roll_cli.stages.campaign import wait_until
-from tests.campaign.common import BASE, kill_session, roll, roll_json, roll_process, run_rows
+from tests.campaign.common import BASE, kill_session, local_ray, roll, roll_json, roll_process, run_rows
 from tests.campaign.test_ray import _chunk_workers, _has_store, _ray
 
 pytestmark = pytest.mark.timeout(400)
@@ -31,16 +31,8 @@ pytestmark = pytest.mark.timeout(400)
 @pytest.fixture(scope="module")
 def ray_cluster() -> Iterator[Any]:
     """A 2-CPU local Ray cluster for this module; shut down and its folder removed after."""
-    ray = _ray()
-    if ray.is_initialized():
-        ray.shutdown()
-    tmp = tempfile.mkdtemp(prefix="rh", dir="/tmp")  # short: Ray's socket paths
-    try:
-        ray.init(num_cpus=2, include_dashboard=False, _temp_dir=tmp, logging_level="ERROR", log_to_driver=False)
+    with local_ray(2, "rh") as ray:
         yield ray
-    finally:
-        ray.shutdown()
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _campaigns(db: Path) -> int:
